@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -131,7 +132,7 @@ def read(path: str | os.PathLike = DEFAULT_ASSET) -> BodyModelData:
     try:
         with np.load(path, allow_pickle=False) as z:
             f = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError) as e:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise BodyModelError(f"{path}: not a readable body-model .npz ({e})") from None
     missing = [k for k in ("v_template", "shapedirs", "j_regressor", "weights", "faces") if k not in f]
     if missing:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -101,7 +102,7 @@ def _is_sportcap_asset(path: str) -> bool:
     try:
         with np.load(path, allow_pickle=False) as z:
             return "format_version" in z.files
-    except (OSError, ValueError, EOFError):
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
         return True  # let asset.read report the problem with its own message
 
 

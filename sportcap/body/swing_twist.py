@@ -115,6 +115,26 @@ def swing_twist(t_bone, t_refs, o_bone, o_refs, mask):
     return R_tw @ R_sw, f_sw | f_tw
 
 
+def kabsch(src: torch.Tensor, dst: torch.Tensor, mask: torch.Tensor):
+    """Least-squares rotation taking vectors src to dst (Kabsch / orthogonal Procrustes).
+
+    Args:
+        src, dst: ... x K x 3; mask: ... x K bool.
+    Returns:
+        R ... x 3 x 3 and flags ... (FLAG_TWIST_UNDETERMINED where the vectors span < 2 dims).
+    """
+    w = mask.to(src.dtype)[..., None]
+    H = (dst * w).transpose(-1, -2) @ src  # ... x 3 x 3
+    U, S, Vh = torch.linalg.svd(H)
+    d = torch.sign(torch.det(U @ Vh))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), d], -1))
+    R = U @ D @ Vh
+    weak = S[..., 1] < 1e-10 * S[..., 0].clamp_min(1e-30) + 1e-20
+    eye = torch.eye(3, dtype=src.dtype, device=src.device).expand_as(R)
+    return torch.where(weak[..., None, None], eye, R), weak.long() * FLAG_TWIST_UNDETERMINED
+
+
 @dataclass(frozen=True)
 class SolverLayout:
     """Which points each joint uses, as indices into cat(joints (24), anchors (K)).
@@ -127,6 +147,7 @@ class SolverLayout:
     refs: torch.Tensor
     ref_mask: torch.Tensor
     anchor_joints: torch.Tensor
+    branching: torch.Tensor  # 24 bool: joints with two or more children
 
     @staticmethod
     def build(anchor_joints: np.ndarray) -> "SolverLayout":
@@ -149,7 +170,10 @@ class SolverLayout:
         for j, r in enumerate(refs):
             ref_idx[j, : len(r)] = torch.as_tensor(r, dtype=torch.long)
             ref_mask[j, : len(r)] = True
-        return SolverLayout(torch.as_tensor(prim, dtype=torch.long), ref_idx, ref_mask, torch.as_tensor(anchor_joints, dtype=torch.long))
+        branching = torch.as_tensor([len(k) >= 2 for k in kids])
+        return SolverLayout(
+            torch.as_tensor(prim, dtype=torch.long), ref_idx, ref_mask, torch.as_tensor(anchor_joints, dtype=torch.long), branching
+        )
 
 
 def solve_pose(joints, anchors, rest_joints, rest_anchors, layout: SolverLayout, anchor_weights=None, iterations: int = 3):
@@ -169,7 +193,7 @@ def solve_pose(joints, anchors, rest_joints, rest_anchors, layout: SolverLayout,
     Returns:
         global_orient B x 3, body_pose B x 69, transl B x 3, flags B x 24 (FLAG_* bits).
     """
-    G, flags = _world_rotations(joints, anchors, rest_joints, rest_anchors, layout)
+    G, flags = world_rotations(joints, anchors, rest_joints, rest_anchors, layout)
     if anchor_weights is not None:
         # the (at most 6) joints that move each anchor: K x 6 indices and weights
         W, idx = anchor_weights.to(joints.dtype).topk(6, dim=1)
@@ -183,11 +207,11 @@ def solve_pose(joints, anchors, rest_joints, rest_anchors, layout: SolverLayout,
             per_joint = (G[:, idx] @ offsets[..., None])[..., 0] + joints[:, idx]  # B x K x 6 x 3
             others = (W_other[None, ..., None] * per_joint).sum(2)
             rigid = (anchors - others) / w_own[None, :, None]
-            G, flags = _world_rotations(joints, rigid, rest_joints, rest_anchors, layout)
+            G, flags = world_rotations(joints, rigid, rest_joints, rest_anchors, layout)
     return _to_smpl(G, joints, rest_joints, flags)
 
 
-def _world_rotations(joints, anchors, rest_joints, rest_anchors, layout: SolverLayout):
+def world_rotations(joints, anchors, rest_joints, rest_anchors, layout: SolverLayout):
     """B x 24 x 3 x 3 world rotations of all joints and their B x 24 flags."""
     parents = torch.as_tensor(PARENTS)
     P = torch.cat([joints, anchors], dim=1)  # B x (24+K) x 3
@@ -199,8 +223,19 @@ def _world_rotations(joints, anchors, rest_joints, rest_anchors, layout: SolverL
     o_refs = P[:, layout.refs] - joints[:, :, None]
     t_refs = P0[:, layout.refs] - rest_joints[:, :, None]
     mask = layout.ref_mask.expand(joints.shape[0], -1, -1)
-    # 2. World rotation of every joint at once.
+    # 2. World rotation of every joint at once: swing-twist along a bone; for the branching joints
+    #    (pelvis, spine3) the least-squares fit of all their bones and anchors, so that no single
+    #    child bone (whose direction differs most between skeletons) dictates the rotation.
     G, flags = swing_twist(t_bone, t_refs, o_bone, o_refs, mask)
+    branch = layout.branching
+    if branch.any():
+        all_t = torch.cat([t_bone[:, branch, None], t_refs[:, branch]], dim=2)
+        all_o = torch.cat([o_bone[:, branch, None], o_refs[:, branch]], dim=2)
+        all_m = torch.cat([torch.ones_like(mask[:, branch, :1]), mask[:, branch]], dim=2)
+        Gb, fb = kabsch(all_t, all_o, all_m)
+        G = G.clone()
+        G[:, branch], flags = Gb, flags.clone()
+        flags[:, branch] = fb
     # 3. Leaf joints with no anchor follow their parent (their own rotation is unobservable).
     unobserved = ~has_prim
     if unobserved.any():
