@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import MOCAP
 from sportcap.body.skeleton import JOINT_NAMES
 from sportcap.motion import bvh, deepmimic
 from sportcap.motion.sources import FAMILIES, MotionFormatError, load_source
 
-DATA = Path("/work/shared/data/mocap/cmu")
+DATA = Path(MOCAP)
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 # Files whose frame 0 is a T-pose put before the motion (checked by eye and by the frame-0 jump).
 TPOSE_FRAME0 = {f"bvh_iclone_cc/007_{k}.bvh" for k in ("03", "04", "05", "06", "07", "08", "10", "11", "12")}

@@ -46,6 +46,7 @@ FAMILIES = ("iclone_cc", "cgspeed_daz", "cgspeed_max", "cgspeed_mb", "makehuman"
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 HAND_LENGTH = 0.085   # m, wrist to SMPL's hand joint (about the knuckles)
+PELVIS_ABOVE_HIPS = 0.011  # metres; the default body model's pelvis joint above its hip midpoint
 SPINE3_FRACTION = 0.22  # SMPL's spine3 sits about 22% of the way from spine2 to neck
 COLLAR_FRACTION = 0.45  # and its collars about 45% of the way from the clavicle root to the shoulder
 
@@ -461,13 +462,20 @@ def load_source(path: str | os.PathLike, family: str | None = None) -> SourceMot
 
     C = Y_UP_TO_Z_UP
     rel = C @ (rots @ np.swapaxes(ref_g, -1, -2)) @ C.T  # C G(t) G(ref)^T C^T
+    joints, ref_j = joints @ C.T * rig.unit, ref_j @ C.T * rig.unit
+    # Rigs root the body in different places (CMU at the lower back, 10 cm above the hips; Daz
+    # below them). SMPL's pelvis joint sits just above the hip-joint midpoint: put it there, carried
+    # by the root segment's rotation, so every family means the same point.
+    up = np.array([0.0, 0.0, PELVIS_ABOVE_HIPS])
+    joints[:, 0] = 0.5 * (joints[:, 1] + joints[:, 2]) + rel[:, 0] @ up
+    ref_j[0] = 0.5 * (ref_j[1] + ref_j[2]) + up
     return SourceMotion(
         name=Path(path).stem,
         path=path,
         family=rig.family,
         fps=fps,
-        joints=np.ascontiguousarray(joints @ C.T * rig.unit),
+        joints=np.ascontiguousarray(joints),
         rotations=np.ascontiguousarray(rel),
-        ref_joints=ref_j @ C.T * rig.unit,
+        ref_joints=ref_j,
         present=present,
     )

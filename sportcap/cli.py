@@ -1,0 +1,140 @@
+"""The `sportcap` command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+
+def _motions_import(args) -> int:
+    from tqdm import tqdm
+
+    from sportcap.motion import library
+    from sportcap.motion.importer import ImportFailure, find_files, import_paths
+
+    files = find_files(args.paths)
+    if not files:
+        print(f"sportcap motions import: no mocap files found in {' '.join(map(str, args.paths))}", file=sys.stderr)
+        return 1
+    clips, failures = [], []
+    t0 = time.time()
+    for r in tqdm(import_paths(args.paths, fps=args.fps, jobs=args.jobs, body_path=args.body), total=len(files), unit="file", desc="importing"):
+        if isinstance(r, ImportFailure):
+            failures.append(r)
+            tqdm.write(f"error: {r.reason}", file=sys.stderr)
+        else:
+            clips.append(r)
+    if args.mirror:
+        clips += [library.mirror(c) for c in clips]
+    if clips:
+        library.write(args.out, clips)
+    minutes = sum(c.duration_s for c in clips) / 60
+    errs = sorted(c.retarget_error_mm for c in clips)
+    med = errs[len(errs) // 2] if errs else float("nan")
+    print(
+        f"imported {len(clips)} clips ({minutes:.1f} min, median retarget error {med:.1f} mm) from {len(files)} files "
+        f"in {time.time() - t0:.0f} s; {len(failures)} failed" + (f"; wrote {args.out}" if clips else "; nothing written")
+    )
+    return 1 if failures or not clips else 0
+
+
+def _motions_list(args) -> int:
+    from sportcap.motion import library
+
+    clips = library.read(args.library)
+    rows = [c.summary() for c in clips]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    print(f"{'name':14s} {'trial':8s} {'frames':>6s} {'fps':>5s} {'dur s':>6s} {'err mm':>6s}  tags")
+    for r in rows:
+        print(f"{r['name']:14s} {r['trial']:8s} {r['frames']:6d} {r['fps']:5.0f} {r['duration_s']:6.1f} {r['retarget_error_mm']:6.1f}  {','.join(r['tags'])}")
+    print(f"{len(rows)} clips, {sum(r['duration_s'] for r in rows) / 60:.1f} min")
+    return 0
+
+
+def _find_clip(clips, name: str):
+    for c in clips:
+        if c.name == name or c.trial == name:
+            return c
+    raise SystemExit(f"sportcap: no clip named {name!r} (see `sportcap motions list`)")
+
+
+def _motions_render(args) -> int:
+    from sportcap.body.model import load_body_model
+    from sportcap.motion import library
+    from sportcap.motion.render import render
+
+    clip = _find_clip(library.read(args.library), args.clip)
+    out = render(load_body_model(args.body), clip, args.out, n_frames=args.frames)
+    print(f"wrote {out}")
+    return 0
+
+
+def _bench_body(args) -> int:
+    from sportcap.bench import bench_body
+
+    bench_body(threads=args.threads, repeats=args.repeats, sizes=args.sizes)
+    return 0
+
+
+def _demo(args) -> int:
+    from sportcap.demo import run_demo
+
+    return run_demo(Path(args.out))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sportcap.motion.library import DEFAULT_LIBRARY
+
+    p = argparse.ArgumentParser(prog="sportcap", description="Multi-LiDAR player tracking and Sparkle body capture.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("demo", help="run what sportcap can do end to end on built-in data")
+    d.add_argument("--out", default="out/demo", help="folder for the demo's outputs (default: out/demo)")
+    d.set_defaults(func=_demo)
+
+    m = sub.add_parser("motions", help="the motion library: import, list, render").add_subparsers(dest="action", required=True)
+    mi = m.add_parser("import", help="retarget BVH / DeepMimic files or folders onto the body model into a library")
+    mi.add_argument("paths", nargs="+", help="mocap files or folders (searched recursively for .bvh and DeepMimic .txt)")
+    mi.add_argument("--out", required=True, type=Path, help="library file to write (.npz)")
+    mi.add_argument("--fps", type=float, default=30.0, help="frame rate of the stored clips (default 30)")
+    mi.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    mi.add_argument("--mirror", action="store_true", help="also store the left-right mirror of every clip")
+    mi.add_argument("--body", default=None, help="body model file (default: the built-in model)")
+    mi.set_defaults(func=_motions_import)
+    ml = m.add_parser("list", help="print the clips of a library")
+    ml.add_argument("--library", default=DEFAULT_LIBRARY, type=Path, help="library file (default: the built-in CMU library)")
+    ml.add_argument("--json", action="store_true", help="print a JSON array, one object per clip")
+    ml.set_defaults(func=_motions_list)
+    mr = m.add_parser("render", help="draw a clip's posed mesh at a few frames to PNG")
+    mr.add_argument("clip", help="clip name or CMU trial (e.g. 02_01)")
+    mr.add_argument("--out", required=True, type=Path, help="PNG file to write")
+    mr.add_argument("--library", default=DEFAULT_LIBRARY, type=Path, help="library file (default: built-in)")
+    mr.add_argument("--frames", type=int, default=5, help="number of frames drawn (default 5)")
+    mr.add_argument("--body", default=None, help="body model file (default: the built-in model)")
+    mr.set_defaults(func=_motions_render)
+
+    b = sub.add_parser("bench", help="benchmarks that print measured numbers").add_subparsers(dest="what", required=True)
+    bb = b.add_parser("body", help="body-model forward time for several batch sizes")
+    bb.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    bb.add_argument("--repeats", type=int, default=20, help="timed repeats per size; the median is printed")
+    bb.add_argument("--sizes", type=int, nargs="+", default=[1, 25, 256], help="batch sizes (default 1 25 256)")
+    bb.set_defaults(func=_bench_body)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as e:  # our format errors are ValueErrors naming the file
+        print(f"sportcap: {e}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
