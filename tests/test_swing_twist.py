@@ -68,7 +68,7 @@ def test_twist_sign_is_recovered():
     ref = torch.tensor([[[1.0, 0.0, 0.0]]], dtype=torch.float64)
     for angle in (0.7, -0.7):
         Rz = batch_rodrigues(torch.tensor([[0.0, 0.0, angle]], dtype=torch.float64))
-        R, _ = swing_twist(bone, ref, bone, (Rz @ ref[0].T).T[None], torch.ones(1, 1, dtype=torch.bool))
+        R, _ = swing_twist(bone, ref, bone, (Rz[0] @ ref[0, 0])[None, None], torch.ones(1, 1, dtype=torch.bool))
         assert torch.allclose(R, Rz, atol=1e-12)
 
 
@@ -77,15 +77,19 @@ def test_degenerate_body_input_stays_finite(body64):
     layout = SolverLayout.build(s.anchor_joints)
     rest = body64(betas=torch.zeros(1, 10, dtype=torch.float64))
     rj, ra = rest.joints, rest.vertices[:, s.anchor_vertices]
+    reversed_arm = rj.clone()
+    reversed_arm[:, 18] = 2 * rj[:, 16] - rj[:, 18]  # left upper arm pointing exactly backwards
     cases = {
-        "all points at one spot": (torch.zeros_like(rj), torch.zeros_like(ra)),
-        "anchors on the joints": (rj.clone(), rj[:, s.anchor_joints].clone()),
-        "arms reversed": (rj * torch.tensor([-1.0, 1.0, 1.0], dtype=torch.float64), ra),
+        "all points at one spot": (torch.zeros_like(rj), torch.zeros_like(ra), FLAG_BONE_DEGENERATE),
+        "anchors on the joints": (rj.clone(), rj[:, s.anchor_joints].clone(), FLAG_TWIST_UNDETERMINED),
+        "arm reversed": (reversed_arm, ra, FLAG_ANTIPARALLEL),
+        "NaN-free on huge coordinates": (rj + 1e6, ra + 1e6, 0),
     }
-    for name, (j, a) in cases.items():
+    for name, (j, a, flag) in cases.items():
         go, bp, tr, flags = solve_pose(j, a, rj, ra, layout, torch.as_tensor(body64.data.weights[s.anchor_vertices]))
         assert torch.isfinite(go).all() and torch.isfinite(bp).all() and torch.isfinite(tr).all(), name
-        assert (flags != 0).any(), name
+        if flag:
+            assert ((flags & flag) != 0).any(), name
 
 
 def test_leaf_joint_without_anchors_follows_parent(body64):
