@@ -112,3 +112,12 @@ def test_body_model_asset_regenerates_from_anny():
 
     r = subprocess.run([sys.executable, "tools/build_body_model.py", "--check"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_sparkle_structure_regenerates():
+    """Anchors and M_J2A in the asset are what tools/build_sparkle_structure.py computes."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "tools/build_sparkle_structure.py", "--check"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

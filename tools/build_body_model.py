@@ -21,8 +21,14 @@ the motion library (itself retargeted onto this model).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# One BLAS/OpenMP thread: the greedy anchor picks and the SVDs must not depend on how many threads
+# sum in which order, or regenerating on another machine would give another asset.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 
 import numpy as np
 import torch
@@ -175,9 +181,12 @@ def build(n_bodies: int, seed: int) -> asset.BodyModelData:
     betas = (U[:, :10] * S[:10]) / std[:10]
     recon = mean + np.einsum("vks,ns->nvk", shapedirs, betas)
     recon_mm = float(np.linalg.norm(recon - verts, axis=-1).mean() * 1000)
-    # sign convention: positive beta_0 = taller
+    # signs fixed so regeneration on any machine agrees: positive beta_0 = taller; for the
+    # others, the largest displacement of the component points along +axis
     for s in range(10):
-        if np.corrcoef(betas[:, s], height)[0, 1] < 0:
+        flat = shapedirs[..., s].reshape(-1)
+        flip = np.corrcoef(betas[:, s], height)[0, 1] < 0 if s == 0 else flat[np.abs(flat).argmax()] < 0
+        if flip:
             shapedirs[..., s] *= -1
 
     # 5. joint regressor: error measured on bodies held out of the fit, then refitted on all
@@ -220,7 +229,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--check", action="store_true", help="regenerate and compare with --out instead of writing")
     args = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     data = build(args.bodies, args.seed)
     print({k: v for k, v in data.meta.items()})
     if args.check:

@@ -12,8 +12,14 @@ influence retargeting, so the order is: body model, motion library, then this.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# One BLAS/OpenMP thread: the greedy anchor picks and the SVDs must not depend on how many threads
+# sum in which order, or regenerating on another machine would give another asset.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 
 import numpy as np
 import torch
@@ -72,7 +78,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--check", action="store_true", help="recompute and compare with the asset")
     args = ap.parse_args(argv)
-    torch.set_num_threads(2)
+    torch.set_num_threads(1)
     data = asset.read(args.asset)
     new = build(data, library.read(args.library), args.select_samples, args.fit_samples, args.seed)
     print({k: new.meta[k] for k in ("m_j2a_heldout_mean_mm", "anchor_min_rigidity")})
@@ -80,8 +86,15 @@ def main(argv=None) -> int:
     if args.check:
         old = data.sparkle
         same = old is not None and np.array_equal(old.anchor_vertices, new.sparkle.anchor_vertices)
-        same = same and np.allclose(old.m_j2a, new.sparkle.m_j2a, atol=1e-4)
-        print(f"check {args.asset}: {'OK' if same else 'DIFFERENT'}")
+        # M_J2A is ill-conditioned (joints are nearly collinear along limbs): compare what it
+        # predicts, not its entries, which move with BLAS summation order
+        _, joints = posed_samples(BodyModel(data).double(), library.read(args.library), 500, args.seed + 2)
+        diff_mm = 0.0
+        if same:
+            pred = lambda m: np.einsum("jk,njc->nkc", m, joints)  # noqa: E731
+            diff_mm = float(np.linalg.norm(pred(old.m_j2a) - pred(new.sparkle.m_j2a), axis=-1).max() * 1000)
+            same = diff_mm < 0.5
+        print(f"check {args.asset}: anchors {'same' if same else 'differ'}, M_J2A predictions differ by {diff_mm:.3f} mm at most: {'OK' if same else 'DIFFERENT'}")
         return 0 if same else 1
     asset.write(args.asset, new)
     print(f"wrote {args.asset}")
