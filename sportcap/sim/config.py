@@ -1,0 +1,209 @@
+"""YAML configuration files, checked against a small schema with one-line errors.
+
+A schema is plain Python data:
+
+- `float` (any number, returned as float), `int`, `str`, `bool`: a value of that type;
+- `Number(lo, hi, integer=False)`: a number within [lo, hi];
+- `Choice(values)`: one of the given values;
+- `[spec]`: a list whose items all match `spec`; `ListOf(spec, min_len)` for a minimum length;
+- `{key: spec}`: a mapping with exactly these keys; every key is required unless its spec is
+  `Optional(spec, default)`; unknown keys are errors (with a difflib suggestion);
+- `Variant(key, {value: mapping schema})`: a mapping whose schema is picked by one of its keys.
+
+Every error is a `ConfigError` whose message is one line naming the file, the dotted key path and
+the problem, e.g. `configs/sensors/x.yaml: sensors[2].pose.yaw_deg: expected a number, got 'abc'`.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+import sportcap
+
+CONFIG_DIR = Path(sportcap.__file__).resolve().parents[1] / "configs"
+_MISSING = object()
+
+
+class ConfigError(ValueError):
+    """A configuration file that cannot be used; the message is one line naming file, key and problem."""
+
+
+@dataclass(frozen=True)
+class Optional:
+    """A mapping key that may be left out; `default` is filled in (or the key stays absent if omitted)."""
+
+    spec: Any
+    default: Any = _MISSING
+
+
+@dataclass(frozen=True)
+class Number:
+    """A number in [lo, hi]; `integer` also requires a whole number (returned as int)."""
+
+    lo: float = -float("inf")
+    hi: float = float("inf")
+    integer: bool = False
+
+
+@dataclass(frozen=True)
+class Choice:
+    values: tuple
+
+
+@dataclass(frozen=True)
+class ListOf:
+    item: Any
+    min_len: int = 0
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A mapping whose schema depends on the value of `key` (which each schema must also list)."""
+
+    key: str
+    schemas: dict
+
+
+def error(source: str, path: str, problem: str) -> ConfigError:
+    """The one-line error for `problem` at dotted key `path` (may be empty) of file `source`."""
+    return ConfigError(f"{source}: {path}: {problem}" if path else f"{source}: {problem}")
+
+
+def display_path(path: str | os.PathLike) -> str:
+    """`path` relative to the repository (or the working directory) when inside it, for messages."""
+    p = Path(path).resolve()
+    for base in (CONFIG_DIR.parent, Path.cwd()):
+        if p.is_relative_to(base):
+            return str(p.relative_to(base))
+    return str(path)
+
+
+def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
+    """An existing file path as given, else `configs/<kind>/<name>.yaml` of this repository.
+
+    Raises ConfigError listing the shipped names when neither exists.
+    """
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    shipped = CONFIG_DIR / kind / (p.name if p.suffix in (".yaml", ".yml") else f"{p.name}.yaml")
+    if p.parent == Path(".") and shipped.is_file():
+        return shipped
+    names = sorted(f.stem for f in (CONFIG_DIR / kind).glob("*.yaml"))
+    raise ConfigError(
+        f"{name_or_path}: no such file, nor a name in {display_path(CONFIG_DIR / kind)}/ "
+        f"(known: {', '.join(names) or 'none; configs/ is not next to the sportcap package'})"
+    )
+
+
+def load_yaml(path: str | os.PathLike, schema: Any) -> dict:
+    """Read the YAML file at `path` and return it checked against `schema`, defaults filled in."""
+    source = display_path(path)
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise ConfigError(f"{source}: cannot read: {e.strerror or e}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f"line {mark.line + 1}: " if mark is not None else ""
+        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
+        raise ConfigError(f"{source}: invalid YAML: {where}{problem}") from None
+    return validate(data, schema, source)
+
+
+def validate(value: Any, schema: Any, source: str, path: str = "") -> Any:
+    """`value` checked against `schema` (see the module docstring); errors name `source` and `path`."""
+    if isinstance(schema, Variant):
+        _expect(isinstance(value, dict), value, "a mapping", source, path)
+        if schema.key not in value:
+            raise error(source, path, f"missing key '{schema.key}'")
+        tag = validate(value[schema.key], Choice(tuple(schema.schemas)), source, _key(path, schema.key))
+        return validate(value, schema.schemas[tag], source, path)
+    if isinstance(schema, dict):
+        _expect(isinstance(value, dict), value, "a mapping", source, path)
+        return _mapping(value, schema, source, path)
+    if isinstance(schema, list):
+        schema = ListOf(schema[0])
+    if isinstance(schema, ListOf):
+        _expect(isinstance(value, list), value, "a list", source, path)
+        if len(value) < schema.min_len:
+            raise error(source, path, f"expected at least {schema.min_len} item(s), got {len(value)}")
+        return [validate(v, schema.item, source, f"{path}[{i}]") for i, v in enumerate(value)]
+    if isinstance(schema, Choice):
+        if value not in schema.values:
+            options = [str(v) for v in schema.values]
+            close = difflib.get_close_matches(str(value), options, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise error(source, path, f"unknown value {_describe(value)}{hint}; expected one of: {', '.join(options)}")
+        return value
+    if schema is float:
+        schema = Number()
+    if isinstance(schema, Number):
+        return _number(value, schema, source, path)
+    if schema is int:
+        return _number(value, Number(integer=True), source, path)
+    if schema in (str, bool):
+        _expect(isinstance(value, schema), value, "text" if schema is str else "true or false", source, path)
+        return value
+    raise TypeError(f"not a schema: {schema!r}")
+
+
+def _mapping(value: dict, schema: dict, source: str, path: str) -> dict:
+    for k in value:
+        if k not in schema:
+            close = difflib.get_close_matches(str(k), [str(s) for s in schema], n=1)
+            hint = f"did you mean '{close[0]}'?" if close else f"expected one of: {', '.join(map(str, schema))}"
+            raise error(source, path, f"unknown key '{k}' ({hint})")
+    out = {}
+    for k, spec in schema.items():
+        if k in value:
+            out[k] = validate(value[k], spec.spec if isinstance(spec, Optional) else spec, source, _key(path, k))
+        elif not isinstance(spec, Optional):
+            raise error(source, path, f"missing key '{k}'")
+        elif spec.default is not _MISSING:
+            out[k] = spec.default
+    return out
+
+
+def _number(value: Any, spec: Number, source: str, path: str) -> float | int:
+    kind = "an integer" if spec.integer else "a number"
+    if isinstance(value, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", value.strip()):
+        # PyYAML (YAML 1.1) reads exponents without a dot as text.
+        raise error(source, path, f"expected {kind}, got '{value}' (YAML reads this as text: write e.g. 1.0e-3)")
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    _expect(ok and (not spec.integer or isinstance(value, int)), value, kind, source, path)
+    if not spec.lo <= value <= spec.hi:
+        raise error(source, path, f"expected {kind} in [{spec.lo:g}, {spec.hi:g}], got {value:g}")
+    return int(value) if spec.integer else float(value)
+
+
+def _expect(ok: bool, value: Any, what: str, source: str, path: str) -> None:
+    if not ok:
+        raise error(source, path, f"expected {what}, got {_describe(value)}")
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, str):
+        return f"'{value}'"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "nothing (null)"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a mapping"
+    return str(value)
+
+
+def _key(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else str(key)
