@@ -81,6 +81,45 @@ def _bench_body(args) -> int:
     return 0
 
 
+def _simulate(args) -> int:
+    from sportcap.sim.session import SimConfig, simulate
+
+    cfg = SimConfig(
+        venue=args.venue, sensors=args.sensors or _default_rig(args.venue), players=args.players,
+        duration_s=args.duration, seed=args.seed, scenario=args.scenario or _default_scenario(args.venue),
+        motions=args.motions, sim_rate_hz=args.sim_rate,
+    )
+    if cfg.players < 1:
+        raise ValueError(f"--players must be at least 1, got {cfg.players}")
+    if cfg.duration_s <= 0:
+        raise ValueError(f"--duration must be positive, got {cfg.duration_s}")
+    r = simulate(cfg, args.out, progress=not args.quiet)
+    print(
+        f"simulated {r.frames} frames ({r.sweeps} sweeps, {r.points / max(r.sweeps, 1):.0f} points a sweep) "
+        f"in {r.seconds:.1f} s ({r.frames / r.seconds:.1f} frames/s); wrote " + ", ".join(r.files.values())
+    )
+    return 0
+
+
+def _default_rig(venue: str) -> str:
+    from sportcap.sim.config import find_config
+
+    name = "basketball-2x-os1-64" if Path(venue).stem == "basketball" else "football-4x-os1-128"
+    return str(find_config("sensors", name))
+
+
+def _default_scenario(venue: str) -> str:
+    return "basketball" if Path(venue).stem == "basketball" else "open"
+
+
+def _render_frame(args) -> int:
+    from sportcap.sim.render import render_frame
+
+    out = render_frame(Path(args.session), args.frame, Path(args.out))
+    print(f"wrote {out}")
+    return 0
+
+
 def _demo(args) -> int:
     from sportcap.demo import run_demo
 
@@ -96,6 +135,25 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run what sportcap can do end to end on built-in data")
     d.add_argument("--out", default="out/demo", help="folder for the demo's outputs (default: out/demo)")
     d.set_defaults(func=_demo)
+
+    s = sub.add_parser("simulate", help="simulate a multi-LiDAR session of play with ground truth")
+    s.add_argument("--venue", default="football", help="venue name in configs/venues or a venue YAML (default football)")
+    s.add_argument("--players", type=int, default=22, help="number of people on the field (default 22)")
+    s.add_argument("--duration", type=float, default=60.0, help="seconds of play (default 60)")
+    s.add_argument("--sensors", default=None, help="sensor rig YAML (default: configs/sensors/football-4x-os1-128.yaml, or the basketball rig)")
+    s.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
+    s.add_argument("--scenario", choices=("open", "corner", "basketball"), default=None, help="kind of play (default: open, or basketball)")
+    s.add_argument("--motions", default=None, help="motion library .npz or folder of BVH / DeepMimic files (default: built-in)")
+    s.add_argument("--sim-rate", type=float, default=50.0, help="body pose samples per second within sweeps (default 50)")
+    s.add_argument("--out", required=True, type=Path, help="output folder")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_simulate)
+
+    rf = sub.add_parser("render-frame", help="draw one frame of a simulated session (bird's-eye and side view) to PNG")
+    rf.add_argument("session", help="folder written by `sportcap simulate`")
+    rf.add_argument("--frame", type=int, default=0, help="frame index (default 0)")
+    rf.add_argument("--out", required=True, help="PNG file")
+    rf.set_defaults(func=_render_frame)
 
     m = sub.add_parser("motions", help="the motion library: import, list, render").add_subparsers(dest="action", required=True)
     mi = m.add_parser("import", help="retarget BVH / DeepMimic files or folders onto the body model into a library")

@@ -273,7 +273,7 @@ def test_shipped_rigs_load_and_face_the_field():
             assert forward[:2] @ -s.position[:2] > 0.7 * np.linalg.norm(s.position[:2])  # towards the centre
     four = load_rig("football-4x-os1-128")
     assert [s.spec.model for s in four] == ["os1-128-1024"] * 4
-    assert all(s.position[2] == 6.0 and abs(s.position[0]) > 52.5 and abs(s.position[1]) > 34 for s in four)
+    assert all(s.position[2] == 6.0 and (abs(s.position[0]) > 52.5 or abs(s.position[1]) > 34) for s in four)  # outside the pitch
     assert rotation_from_ypr(0, 10, 0)[2, 0] == pytest.approx(-np.sin(np.radians(10)))  # +pitch = nose down
 
 

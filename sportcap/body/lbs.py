@@ -129,6 +129,36 @@ def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     return torch.cat([top, bottom], dim=-2)
 
 
+def shape(betas, v_template, shapedirs, j_template, j_shapedirs):
+    """Shaped T-pose vertices B x V x 3 and rest joints B x J x 3 (betas: B x S)."""
+    return v_template + blend_shapes(betas, shapedirs), j_template + blend_shapes(betas, j_shapedirs)
+
+
+def pose_shaped(v_shaped, j_rest, pose, parents, weights, posedirs=None):
+    """Pose and skin already-shaped bodies.
+
+    Args:
+        v_shaped: B x V x 3 and j_rest: B x J x 3 from `shape`.
+        pose: B x J x 3 axis-angle (joint 0 is the global orientation).
+        parents: J; weights: V x J; posedirs: optional P x (V*3) pose correctives (official SMPL).
+    Returns:
+        vertices B x V x 3, joints B x J x 3, world B x J x 4 x 4.
+    """
+    B = pose.shape[0]
+    # 1. Local rotations; pose correctives (if the model has them) from (R - I) of the body joints.
+    rot_mats = batch_rodrigues(pose.reshape(-1, 3)).reshape(B, -1, 3, 3)
+    if posedirs is not None:
+        eye = torch.eye(3, dtype=pose.dtype, device=pose.device)
+        pose_feature = (rot_mats[:, 1:] - eye).reshape(B, -1)
+        v_shaped = v_shaped + (pose_feature @ posedirs).reshape(B, -1, 3)
+    # 2. Forward kinematics.
+    joints, world, rel = batch_rigid_transform(rot_mats, j_rest, parents)
+    # 3. Blend the skinning transforms per vertex and apply them.
+    T = (weights @ rel[:, :, :3, :].reshape(B, -1, 12)).reshape(B, -1, 3, 4)
+    verts = (T[..., :3] @ v_shaped[..., None])[..., 0] + T[..., 3]
+    return verts, joints, world
+
+
 def lbs(
     betas: torch.Tensor,
     pose: torch.Tensor,
@@ -140,7 +170,7 @@ def lbs(
     weights: torch.Tensor,
     posedirs: torch.Tensor | None = None,
 ):
-    """Shape, pose and skin a batch of bodies.
+    """Shape, pose and skin a batch of bodies (`shape` then `pose_shaped`).
 
     Args:
         betas: B x S.
@@ -155,19 +185,5 @@ def lbs(
     Returns:
         vertices B x V x 3, joints B x J x 3, world B x J x 4 x 4.
     """
-    B = betas.shape[0]
-    # 1. Shape the template and its joints.
-    v_shaped = v_template + blend_shapes(betas, shapedirs)
-    j_rest = j_template + blend_shapes(betas, j_shapedirs)
-    # 2. Local rotations; pose correctives (if the model has them) from (R - I) of the body joints.
-    rot_mats = batch_rodrigues(pose.reshape(-1, 3)).reshape(B, -1, 3, 3)
-    if posedirs is not None:
-        eye = torch.eye(3, dtype=pose.dtype, device=pose.device)
-        pose_feature = (rot_mats[:, 1:] - eye).reshape(B, -1)
-        v_shaped = v_shaped + (pose_feature @ posedirs).reshape(B, -1, 3)
-    # 3. Forward kinematics.
-    joints, world, rel = batch_rigid_transform(rot_mats, j_rest, parents)
-    # 4. Blend the skinning transforms per vertex and apply them.
-    T = (weights @ rel[:, :, :3, :].reshape(B, -1, 12)).reshape(B, -1, 3, 4)
-    verts = (T[..., :3] @ v_shaped[..., None])[..., 0] + T[..., 3]
-    return verts, joints, world
+    v_shaped, j_rest = shape(betas, v_template, shapedirs, j_template, j_shapedirs)
+    return pose_shaped(v_shaped, j_rest, pose, parents, weights, posedirs)

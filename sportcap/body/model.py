@@ -12,7 +12,7 @@ import torch
 
 from sportcap.body import asset
 from sportcap.body.asset import BodyModelData
-from sportcap.body.lbs import lbs
+from sportcap.body.lbs import pose_shaped, shape
 from sportcap.body.skeleton import NUM_JOINTS
 
 
@@ -68,11 +68,18 @@ class BodyModel(torch.nn.Module):
         if betas.shape[1] < self.num_betas:  # fewer coefficients than the model: pad with the mean
             betas = torch.cat([betas, z(self.num_betas - betas.shape[1])], dim=1)
         betas = betas[:, : self.num_betas]
+        return self.forward_shaped(self.shaped(betas), global_orient, body_pose, transl)
+
+    def shaped(self, betas: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """B x S betas to (shaped T-pose vertices B x V x 3, rest joints B x 24 x 3): reusable across poses."""
+        return shape(betas, self.v_template, self.shapedirs[..., : betas.shape[1]], self.j_template, self.j_shapedirs[..., : betas.shape[1]])
+
+    def forward_shaped(self, shaped, global_orient: torch.Tensor, body_pose: torch.Tensor, transl: torch.Tensor | None = None) -> BodyOutput:
+        """Pose bodies whose shape was computed once by `shaped` (the simulator poses them every 20 ms)."""
+        v_shaped, j_rest = shaped
+        B = global_orient.shape[0]
         pose = torch.cat([global_orient, body_pose], dim=1).reshape(B, NUM_JOINTS, 3)
-        verts, joints, world = lbs(
-            betas, pose, self.v_template, self.shapedirs, self.j_template, self.j_shapedirs,
-            self.parents, self.weights, self.posedirs,
-        )
+        verts, joints, world = pose_shaped(v_shaped, j_rest, pose, self.parents, self.weights, self.posedirs)
         if transl is not None:
             verts = verts + transl[:, None]
             joints = joints + transl[:, None]
@@ -86,7 +93,7 @@ class BodyModel(torch.nn.Module):
 
     def rest_vertices(self, betas: torch.Tensor) -> torch.Tensor:
         """B x S betas to B x V x 3 T-pose vertices."""
-        return self.v_template + torch.einsum("bs,vks->bvk", betas[:, : self.num_betas], self.shapedirs[..., : betas.shape[1]])
+        return self.shaped(betas[:, : self.num_betas])[0]
 
 
 @lru_cache(maxsize=4)

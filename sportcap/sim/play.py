@@ -1,0 +1,248 @@
+"""Where the players go: ground-plane trajectories that move like play.
+
+A moving focus of play (the ball, roughly) drags two team blocks around the field; each player
+steers towards a spot in its block, with occasional sprints, stops and checks, under human limits
+on speed, acceleration, deceleration and turning. Numbers from FIELD_NOTES: top speeds 8.5-10 m/s
+(football) and 7-8 m/s (basketball), accelerations up to 4-6 m/s^2, decelerations harsher, most
+of the time under 4 m/s.
+
+Scenarios: "open" (football open play), "corner" (about 12 players crowded in a penalty box,
+markers in contact about 0.5 m from their attackers), "basketball" (10 players, half-court sets
+and transitions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SCENARIOS = ("open", "corner", "basketball")
+TEAM_REFEREE = 2
+
+
+@dataclass(frozen=True)
+class Trajectories:
+    """times: S seconds; position: P x S x 2; heading: P x S yaw (rad, facing); team: P."""
+
+    times: np.ndarray
+    position: np.ndarray
+    heading: np.ndarray
+    team: np.ndarray
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """P x S x 2 (finite differences)."""
+        return np.gradient(self.position, self.times, axis=1)
+
+
+@dataclass(frozen=True)
+class _Limits:
+    v_max: np.ndarray  # P top speed
+    a_max: np.ndarray  # P acceleration
+    d_max: np.ndarray  # P deceleration
+    a_lat: float = 7.0  # lateral (turning) acceleration
+
+
+# 4-4-2 block for the team attacking +x, as (depth, width) fractions of a 40 x 36 m block.
+_FORMATION = np.array(
+    [[-1.0, 0.0], [-0.55, -0.75], [-0.6, -0.25], [-0.6, 0.25], [-0.55, 0.75],
+     [0.0, -0.8], [-0.05, -0.27], [-0.05, 0.27], [0.0, 0.8], [0.5, -0.2], [0.5, 0.2]]
+)
+
+
+def simulate_play(scenario: str, n_players: int, duration_s: float, field: tuple[float, float], seed: int, rate_hz: float = 50.0) -> Trajectories:
+    """Trajectories of `n_players` over `duration_s` at `rate_hz` on a field (length, width)."""
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; choose one of {', '.join(SCENARIOS)}")
+    if n_players < 1:
+        raise ValueError(f"players must be at least 1, got {n_players}")
+    rng = np.random.default_rng(seed)
+    S = int(round(duration_s * rate_hz)) + 1
+    dt = 1.0 / rate_hz
+    L, W = field
+    focus = _focus_path(scenario, S, dt, L, W, rng)
+    team, slots = _roles(scenario, n_players, rng)
+    basketball = scenario == "basketball"
+    limits = _Limits(
+        v_max=np.where(team == TEAM_REFEREE, 7.5, rng.uniform(7.0, 8.0, n_players) if basketball else rng.uniform(8.5, 9.8, n_players)),
+        a_max=rng.uniform(3.8, 5.2, n_players),
+        d_max=rng.uniform(5.5, 7.0, n_players),
+    )
+    pos = _initial_positions(scenario, team, slots, focus[0], L, W, rng)
+    vel = np.zeros_like(pos)
+    heading = np.where(team == 1, np.pi, 0.0) + rng.normal(0, 0.3, n_players)
+    out_p = np.empty((n_players, S, 2))
+    out_h = np.empty((n_players, S))
+    # per-player "intent" state: a personal offset that changes every few seconds, runs and stops
+    intent = rng.normal(0, 2.0, (n_players, 2))
+    run_until = np.zeros(n_players)
+    stop_until = np.zeros(n_players)
+    marks = _marking_pairs(scenario, team, rng)
+    for s in range(S):
+        t = s * dt
+        change = rng.random(n_players) < dt / 4.0
+        intent[change] = rng.normal(0, 2.5, (change.sum(), 2))
+        burst = (rng.random(n_players) < dt / (20.0 if basketball else 35.0)) & (team != TEAM_REFEREE)
+        run_until[burst] = t + rng.uniform(1.5, 3.5, burst.sum())
+        intent[burst] = rng.normal(0, 14.0 if not basketball else 5.0, (burst.sum(), 2))
+        halt = (rng.random(n_players) < dt / 30.0) & (run_until < t)
+        stop_until[halt] = t + rng.uniform(0.8, 2.5, halt.sum())
+        target = _targets(scenario, team, slots, focus[s], L, W) + intent
+        defended = np.array([np.sign(focus[s][0]) * (L / 2 - (1.6 if basketball else 0.0)), 0.0])
+        for a, b in marks:  # a marker stays goal-side of his attacker, in contact
+            target[a] = pos[b] + 0.5 * _unit(defended - pos[b])
+        target = _clamp_field(target, L, W, margin=-1.0)
+        sprinting = run_until > t
+        cruise = np.where(sprinting, limits.v_max, np.where(team == TEAM_REFEREE, 5.0, 4.2))
+        if scenario == "corner":
+            cruise = np.minimum(cruise, np.where(sprinting, 5.0, 2.2))
+        to = target - pos
+        dist = np.linalg.norm(to, axis=1, keepdims=True)
+        desired = _unit(to) * np.minimum(cruise[:, None], 0.9 * dist)
+        desired[stop_until > t] = 0.0
+        desired += _separation(pos, marks)
+        vel = _limit_motion(vel, desired, limits, dt)
+        pos = pos + vel * dt
+        speed = np.linalg.norm(vel, axis=1)
+        face = np.where(speed > 1.0, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(*(focus[s] - pos).T[::-1]))
+        heading = heading + np.clip(_wrap(face - heading), -6.0 * dt, 6.0 * dt)  # at most ~340 deg/s
+        out_p[:, s], out_h[:, s] = pos, heading
+    return Trajectories(times=np.arange(S) * dt, position=out_p, heading=out_h, team=team)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-9)
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _limit_motion(vel: np.ndarray, desired: np.ndarray, lim: _Limits, dt: float) -> np.ndarray:
+    """One step towards the desired velocity within acceleration, deceleration and turn limits."""
+    speed = np.linalg.norm(vel, axis=1)
+    dv = desired - vel
+    # the part of the change along the current direction speeds up or brakes; the rest turns
+    u = _unit(vel)
+    along = (dv * u).sum(1)
+    cap = np.where(along >= 0, lim.a_max, lim.d_max)
+    cap = np.where(speed < 0.5, lim.a_max, cap)
+    n = np.linalg.norm(dv, axis=1)
+    lateral = np.linalg.norm(dv - along[:, None] * u, axis=1)
+    scale = np.minimum(1.0, cap * dt / np.maximum(n, 1e-9))
+    # turning at speed is limited by grip: lateral acceleration a_lat
+    scale = np.where(speed > 0.5, np.minimum(scale, lim.a_lat * dt / np.maximum(lateral, 1e-9) + (lateral < 1e-9)), scale)
+    new = vel + dv * scale[:, None]
+    s = np.linalg.norm(new, axis=1, keepdims=True)
+    return new * np.minimum(1.0, lim.v_max[:, None] / np.maximum(s, 1e-9))
+
+
+def _separation(pos: np.ndarray, marks: list[tuple[int, int]]) -> np.ndarray:
+    """Velocity pushing players apart below 0.8 m (0.45 m for marking pairs, who are in contact)."""
+    d = pos[:, None] - pos[None]
+    r = np.linalg.norm(d, axis=-1)
+    np.fill_diagonal(r, np.inf)
+    near = np.full(r.shape, 0.8)
+    for a, b in marks:
+        near[a, b] = near[b, a] = 0.45
+    push = np.clip(near - r, 0, None) / near * 3.0
+    return (push[..., None] * d / np.maximum(r, 1e-6)[..., None]).sum(1)
+
+
+def _clamp_field(p: np.ndarray, L: float, W: float, margin: float) -> np.ndarray:
+    lim = np.array([L / 2 - margin, W / 2 - margin])
+    return np.clip(p, -lim, lim)
+
+
+def _focus_path(scenario: str, S: int, dt: float, L: float, W: float, rng) -> np.ndarray:
+    """S x 2 focus of play: moves between random spots, faster than the players (a ball)."""
+    f = np.zeros((S, 2))
+    if scenario == "corner":
+        box = np.array([L / 2 - 8.0, 0.0])
+        f[:] = box + np.cumsum(rng.normal(0, 0.05, (S, 2)), 0).clip(-3, 3)
+        return f
+    p = np.array([0.0, 0.0]) if scenario == "open" else np.array([L / 4, 0.0])
+    goal = p.copy()
+    v = np.zeros(2)
+    next_change = 0.0
+    half = 1.0
+    for s in range(S):
+        t = s * dt
+        if t >= next_change:
+            if scenario == "basketball":
+                if rng.random() < 0.25:
+                    half = -half  # transition to the other end
+                goal = np.array([half * rng.uniform(0.2, 0.42) * L, rng.uniform(-0.35, 0.35) * W])
+            else:
+                goal = np.array([rng.uniform(-0.42, 0.42) * L, rng.uniform(-0.42, 0.42) * W])
+            next_change = t + rng.uniform(2.5, 7.0)
+        desired = _unit(goal - p) * min(6.0, np.linalg.norm(goal - p))
+        v += np.clip(desired - v, -3.0 * dt, 3.0 * dt)
+        p = p + v * dt
+        f[s] = p
+    return f
+
+
+def _roles(scenario: str, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Team of each player (0, 1, 2 = referee) and its formation slot index."""
+    per_team = 5 if scenario == "basketball" else 11
+    team = np.full(n, TEAM_REFEREE)
+    slot = np.zeros(n, dtype=int)
+    for i in range(min(n, 2 * per_team)):
+        team[i], slot[i] = i % 2, i // 2
+    if scenario != "basketball" and n <= 2 * per_team:
+        slot = rng.permutation(n) % per_team if n < 2 * per_team else slot
+    return team, slot
+
+
+def _marking_pairs(scenario: str, team: np.ndarray, rng) -> list[tuple[int, int]]:
+    """(marker, attacker) pairs that play in contact: corners and the paint."""
+    if scenario not in ("corner", "basketball"):
+        return []
+    defenders = list(np.flatnonzero(team == 1))
+    attackers = list(np.flatnonzero(team == 0))
+    k = min(len(defenders), len(attackers), 4 if scenario == "corner" else 2)
+    return [(int(defenders[i]), int(attackers[i])) for i in range(k)]
+
+
+def _targets(scenario: str, team: np.ndarray, slot: np.ndarray, focus: np.ndarray, L: float, W: float) -> np.ndarray:
+    """P x 2 spot each player steers to, before personal offsets."""
+    P = len(team)
+    out = np.zeros((P, 2))
+    if scenario == "basketball":
+        ring = np.array([np.sign(focus[0]) * (L / 2 - 1.6), 0.0])
+        # attackers spread around the arc, defenders between them and the ring
+        ang = np.linspace(-1.2, 1.2, 5)
+        for i in range(P):
+            if team[i] == TEAM_REFEREE:
+                out[i] = [focus[0] * 0.6, W / 2 + 0.5]
+                continue
+            a = ang[slot[i] % 5]
+            spot = ring + 6.0 * np.array([-np.sign(ring[0]) * np.cos(a), np.sin(a)])
+            out[i] = 0.6 * spot + 0.4 * focus if team[i] == 0 else 0.7 * spot + 0.3 * ring
+        return out
+    if scenario == "corner":
+        goal = np.array([L / 2, 0.0])
+        for i in range(P):
+            jitter = np.array([-(slot[i] % 4) * 2.5 - 3.0, ((slot[i] * 7) % 9 - 4) * 2.4])
+            out[i] = goal + jitter if team[i] != TEAM_REFEREE else goal + np.array([-18.0, 12.0])
+        out[(team == 1) & (slot == 0)] = goal + np.array([-1.0, 0.0])  # the defending keeper
+        return out
+    for i in range(P):
+        if team[i] == TEAM_REFEREE:
+            out[i] = focus + np.array([-6.0, 8.0 if slot[i] % 2 == 0 else -8.0]) * (1 + (i % 3) * 0.5)
+            continue
+        depth, width = _FORMATION[slot[i] % 11]
+        sign = 1.0 if team[i] == 0 else -1.0
+        block_centre = np.array([0.55 * focus[0] - sign * 8.0, 0.5 * focus[1]])
+        out[i] = block_centre + np.array([sign * depth * 20.0, width * 18.0])
+        if slot[i] % 11 == 0:  # keepers stay near their goal
+            out[i] = np.array([-sign * (L / 2 - 5.0) + 0.1 * focus[0], 0.2 * focus[1]])
+    return out
+
+
+def _initial_positions(scenario: str, team, slot, focus, L, W, rng) -> np.ndarray:
+    start = _targets(scenario, team, slot, focus, L, W) + rng.normal(0, 1.5, (len(team), 2))
+    return _clamp_field(start, L, W, margin=0.5)
