@@ -509,7 +509,7 @@ def _record(rec) -> bytes:
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log and publish time
 
 
-def _compress(kind: str, data: bytearray) -> tuple[bytes, int]:
+def _compress(kind: str, data: bytearray) -> tuple[bytes | bytearray, int]:
     crc = zlib.crc32(data)
     if kind == "zstd":
         return zstandard.compress(data, 3), crc  # level 3 = mcap's default
