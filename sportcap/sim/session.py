@@ -13,6 +13,8 @@ import json
 import os
 import platform
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -195,13 +197,18 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
     meta = {"config": json.dumps(asdict(cfg)), "generator": "sportcap simulate"}
     mcap_path = out / "session.mcap"
     bar = tqdm(total=n_frames, unit="frame", desc="simulating", disable=not progress)
-    with LidarMcapWriter(mcap_path, poses, metadata=meta) as writer:
+    # Pose the next samples in a worker thread while warp refits and casts this one: both release
+    # the GIL, so the two cores overlap the skinning with the ray casting.
+    torch.set_num_threads(1)
+    pool = ThreadPoolExecutor(max_workers=1)
+    ahead: deque = deque(pool.submit(_pose, model, shaped, motion, k, j0) for k in range(min(2, S)))
+    with pool, LidarMcapWriter(mcap_path, poses, metadata=meta) as writer:
         for s in range(S):
+            verts, joints = ahead.popleft().result()
+            if s + 2 < S:
+                ahead.append(pool.submit(_pose, model, shaped, motion, s + 2, j0))
             active = [w for w in sweeps.values() if w.sample[0] <= s <= w.last_sample]
             gt_frame = s % gt_every == 0
-            if not active and not gt_frame:
-                continue
-            verts, joints = _pose(model, shaped, motion, s, j0)
             if gt_frame:
                 gt_joints[:, s // gt_every] = joints
                 bar.update(1)
