@@ -157,3 +157,18 @@ def test_bad_rig_key_and_motions_path(tmp_path):
     (empty / "readme.txt").write_text("nothing here")
     r = subprocess.run([sys.executable, "-m", "sportcap.cli", "simulate", "--motions", str(empty), "--duration", "0.3", "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 1 and "no_mocap" in r.stderr and "no usable motion" in r.stderr
+
+
+def test_every_sweep_is_cast_in_full(session):
+    """Regression: a sweep starting on the sample where the previous one ended lost its first rays."""
+    from sportcap.formats import lidar_mcap
+
+    out, _ = session
+    counts: dict[str, list[int]] = {}
+    for f in lidar_mcap.read(out / "session.mcap"):
+        counts.setdefault(f.sensor, []).append(len(f.points))
+        t = np.sort(f.time_offset_ns.astype(np.int64))
+        assert t[0] < 2e6 and t[-1] > 97e6  # returns from the start to the end of the 100 ms sweep
+        assert np.diff(t).max() < 5e6  # no slice of the sweep missing
+    for c in counts.values():
+        assert min(c) > 0.95 * max(c)

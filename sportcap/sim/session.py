@@ -225,6 +225,7 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
                     nxt = _Sweep(w.sensor, w.index + 1, sample_ns, patterns)
                     if nxt.stamp_ns + nxt.sensor.spec.period_ns <= end_ns:
                         sweeps[w.sensor.name] = nxt
+                        nxt.cast(caster, s)  # its first rays share this pose sample
                     else:
                         del sweeps[w.sensor.name]
     bar.close()
