@@ -43,3 +43,28 @@ def bench_body(threads: int = 1, repeats: int = 20, sizes=(1, 25, 256)) -> list[
         rows.append({"bodies": B, "forward_ms": f_ms, "solve_ms": s_ms})
         print(f"{B:7d} {f_ms:11.2f} {B / f_ms * 1000:9.0f} {s_ms:9.2f}")
     return rows
+
+
+def bench_samples(seconds: float = 20.0, workers=(0, 2)) -> list[dict]:
+    """Sparkle training samples per second, in-process and with DataLoader worker processes."""
+    from torch.utils.data import DataLoader
+
+    from sportcap.sim.samples import PersonWindows, SampleConfig
+
+    torch.set_num_threads(1)
+    rows = []
+    print(f"{'workers':>7s} {'windows':>8s} {'person-frames/s':>16s}")
+    for w in workers:
+        cfg = SampleConfig(seed=0)
+        loader = DataLoader(PersonWindows(cfg), batch_size=None, num_workers=w)
+        it = iter(loader)
+        next(it)  # start-up (workers, warp kernels) is not throughput
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            next(it)
+            n += 1
+        rate = n * cfg.window / (time.perf_counter() - t0)
+        rows.append({"workers": w, "person_frames_per_s": rate})
+        print(f"{w:7d} {n:8d} {rate:16.0f}")
+        del it, loader
+    return rows

@@ -81,6 +81,13 @@ def _bench_body(args) -> int:
     return 0
 
 
+def _bench_samples(args) -> int:
+    from sportcap.bench import bench_samples
+
+    bench_samples(seconds=args.seconds)
+    return 0
+
+
 def _simulate(args) -> int:
     from sportcap.sim.session import SimConfig, simulate
 
@@ -182,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
     bb.add_argument("--repeats", type=int, default=20, help="timed repeats per size; the median is printed")
     bb.add_argument("--sizes", type=int, nargs="+", default=[1, 25, 256], help="batch sizes (default 1 25 256)")
     bb.set_defaults(func=_bench_body)
+    bs = b.add_parser("samples", help="Sparkle training samples per second (in-process and 2 workers)")
+    bs.add_argument("--seconds", type=float, default=20.0, help="time per measurement (default 20)")
+    bs.set_defaults(func=_bench_samples)
     return p
 
 

@@ -1,0 +1,228 @@
+"""Training samples for Sparkle, simulated on the fly and streamed to torch (no files).
+
+A sample is a window of T frames of one person seen by one LiDAR: the points that hit the person
+(and whatever occludes it or lies around it), per-point body-part and anchor labels, and the
+person's joints, anchors and SMPL parameters. Each window draws a library clip (split by CMU
+trial), a body shape, a sensor preset, a distance of 5-60 m, a sensor height and 0-3 occluding
+players between the sensor and the person or in contact with it, then casts only the rays aimed
+near the person (exactly, against the posed meshes and the ground), which is what makes a few
+hundred person-frames a second possible on a CPU.
+
+The pose is held for the whole sweep (10 Hz frames): within-sweep motion, which the session
+simulator models, matters little for a single-person crop and would cost a pose per column group.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import torch
+
+from sportcap.body.model import BodyModel, load_body_model
+from sportcap.motion import library
+from sportcap.sim.raycast import Raycaster
+from sportcap.sim.sensors import presets, scan_pattern
+from sportcap.sim.venue import Venue
+
+BACKGROUND = 24  # part label of points not on the person
+
+
+def split_of(trial: str, val_fraction: float = 0.15) -> str:
+    """'train' or 'val' for a CMU trial, fixed by a hash of the trial id.
+
+    Every conversion of one trial (the CMU set appears in several rig families) lands in the same
+    split, so validation motion is never seen in training. By trial, not subject: the shared data
+    has 22 subjects, too few to hold some out and keep the variety.
+    """
+    return "val" if zlib.crc32(trial.encode()) % 1000 < val_fraction * 1000 else "train"
+
+
+@dataclass(frozen=True)
+class SampleConfig:
+    window: int = 8
+    frame_rate_hz: float = 10.0
+    max_points: int = 512  # per frame, padded; the model samples 256 of them
+    distance_m: tuple[float, float] = (5.0, 60.0)
+    sensor_height_m: tuple[float, float] = (1.5, 8.0)
+    sensors: tuple[str, ...] = ("os1-128-1024", "os1-128-2048", "os1-64-1024", "vlp-16", "livox-avia-like")
+    max_occluders: int = 3
+    split: str = "train"
+    seed: int = 0
+    mirror: bool = True
+    extra: dict = field(default_factory=dict)
+
+
+def ground_venue(size: float = 200.0) -> Venue:
+    """A flat ground and nothing else, for single-person scenes."""
+    h = size / 2
+    v = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], dtype=np.float32)
+    return Venue("ground", "none", size, size, v[:, :2].copy(), v, np.array([[0, 1, 2], [0, 2, 3]], np.int32),
+                 np.zeros(2, np.int8), ("ground",), np.array([0.25], np.float32))
+
+
+def anchor_labels(model: BodyModel) -> np.ndarray:
+    """V anchor label per vertex: the nearest anchor among those of the vertex's own joint (rest mesh).
+
+    The paper's joint-localised matching: a point is never matched to an anchor of another part.
+    Vertices of joints without anchors take their nearest anchor overall.
+    """
+    s = model.data.sparkle
+    v = model.data.v_template
+    A = v[s.anchor_vertices]
+    d = np.linalg.norm(v[:, None] - A[None], axis=-1)  # V x K
+    same = s.vertex_joints[:, None] == s.anchor_joints[None]
+    has = same.any(1)
+    d_own = np.where(same, d, np.inf)
+    return np.where(has, d_own.argmin(1), d.argmin(1)).astype(np.int64)
+
+
+class PersonWindows(torch.utils.data.IterableDataset):
+    """Endless stream of samples (dicts of tensors); each worker draws its own seeds."""
+
+    def __init__(self, config: SampleConfig = SampleConfig(), clips: list[library.MotionClip] | None = None, model: BodyModel | None = None):
+        self.cfg = config
+        clips = library.read() if clips is None else clips
+        self.clips = [c for c in clips if not c.mirrored and split_of(c.trial) == config.split]
+        if not self.clips:
+            raise ValueError(f"no library clips in the {config.split!r} split")
+        self.model = model or load_body_model()
+        self.anchor_of_vertex = anchor_labels(self.model)
+        self._patterns = {}
+
+    def __iter__(self):
+        info = torch.utils.data.get_worker_info()
+        worker = info.id if info is not None else 0
+        rng = np.random.default_rng([self.cfg.seed, worker])
+        # one caster per body count: refitting is the main cost, so never refit empty slots
+        faces = self.model.faces.numpy().astype(np.int32)
+        casters = [Raycaster(ground_venue(), faces, n) for n in range(1, self.cfg.max_occluders + 2)]
+        while True:
+            yield self.sample(rng, casters)
+
+    def _pattern(self, name: str):
+        """Rays of a preset and their azimuth / elevation (radians), cached."""
+        if name not in self._patterns:
+            spec = presets()[name]
+            p = scan_pattern(spec, 0)
+            d = p.directions.astype(np.float64)
+            self._patterns[name] = (spec, p, np.arctan2(d[:, 1], d[:, 0]), np.arcsin(np.clip(d[:, 2], -1, 1)))
+        return self._patterns[name]
+
+    def _motion(self, rng, T: int):
+        """A random window of a random clip: pose T x 72 and transl T x 3 (clip frame)."""
+        clip = self.clips[rng.integers(len(self.clips))]
+        step = clip.fps / self.cfg.frame_rate_hz
+        span = int(np.ceil(step * (T - 1))) + 1
+        start = int(rng.integers(0, max(1, clip.frames - span + 1)))
+        idx = np.minimum(start + np.round(np.arange(T) * step).astype(int), clip.frames - 1)
+        window = replace(clip, global_orient=clip.global_orient[idx], body_pose=clip.body_pose[idx], transl=clip.transl[idx])
+        if self.cfg.mirror and rng.random() < 0.5:
+            window = library.mirror(window)
+        return window.pose().reshape(T, -1), window.transl.copy(), window
+
+    def sample(self, rng, casters: list[Raycaster]) -> dict[str, torch.Tensor]:
+        cfg, T = self.cfg, self.cfg.window
+        name = cfg.sensors[rng.integers(len(cfg.sensors))]
+        spec, pattern, az, el = self._pattern(name)
+        h = rng.uniform(*cfg.sensor_height_m)
+        d = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
+        phi = rng.uniform(-0.5, 0.5) if spec.pattern == "livox" else rng.uniform(-np.pi, np.pi)
+        target = np.array([d * np.cos(phi), d * np.sin(phi)])
+        # 1. the person and its occluders: motions moved so each starts at its place, random heading
+        k = int(rng.integers(0, cfg.max_occluders + 1))
+        caster = casters[k]
+        bodies = []
+        for b in range(1 + k):
+            pose, transl, clip = self._motion(rng, T)
+            if b == 0:
+                place = target
+            elif rng.random() < 0.5:  # in between
+                f = rng.uniform(0.3, 0.9)
+                place = target * f + rng.normal(0, 0.6, 2)
+            else:  # in contact
+                place = target + rng.normal(0, 0.5, 2) + 0.6 * _unit(rng.normal(size=2))
+            yaw = rng.uniform(-np.pi, np.pi)
+            pose, transl = _place(pose, transl, place, yaw)
+            betas = np.clip(rng.normal(0, 0.9, self.model.num_betas), -2.5, 2.5)
+            bodies.append((pose, transl, betas))
+        f32 = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float32)  # noqa: E731
+        pose = np.concatenate([b[0] for b in bodies])  # (1+k)*T x 72
+        with torch.no_grad():
+            betas = f32(np.repeat(np.stack([b[2] for b in bodies]), T, axis=0))
+            out = self.model(f32(pose[:, :3]), f32(pose[:, 3:]), betas, f32(np.concatenate([b[1] for b in bodies])))
+        verts = out.vertices.numpy().reshape(1 + k, T, -1, 3)
+        # 2. only the rays aimed near the person (a 1.2 m-radius cylinder, ground to 2.5 m)
+        origin = np.array([0.0, 0.0, h], dtype=np.float32)
+        # the sensor is tilted so the person sits inside its vertical field of view, as a rig would be
+        tilt = np.arctan2(1.0 - h, d) + rng.normal(0, np.radians(3))
+        el = el + tilt
+        near_d = max(d - 1.5, 0.5)
+        half = np.arctan2(1.2, max(d - 1.2, 0.5))
+        d_az = np.abs(np.angle(np.exp(1j * (az - phi))))
+        el_lo, el_hi = np.arctan2(-h, near_d), np.arctan2(2.5 - h, near_d if h < 2.5 else d + 1.5)
+        rays = np.flatnonzero((d_az <= half) & (el >= el_lo) & (el <= el_hi))
+        dirs = _tilted(pattern.directions[rays], az[rays], tilt)
+        faces = self.model.faces.numpy()
+        pts = np.zeros((T, cfg.max_points, 3), np.float32)
+        part = np.full((T, cfg.max_points), BACKGROUND, np.int64)
+        anchor = np.full((T, cfg.max_points), -1, np.int64)
+        mask = np.zeros((T, cfg.max_points), bool)
+        for t in range(T):
+            caster.set_bodies(verts[:, t])
+            hits = caster.cast(origin, dirs, spec.max_range_m)
+            ok = np.isfinite(hits.distance) & (hits.distance >= spec.min_range_m) & (rng.random(len(rays)) >= spec.dropout)
+            on_target = ok & (hits.body == 0)
+            # keep what hit the person, plus what landed within 1.2 m of it above the ground cut a
+            # detector makes (occluders in contact, clutter): the crops the pipeline will feed
+            r = hits.distance + rng.normal(0, spec.range_noise_m, len(rays))
+            p = origin + dirs.astype(np.float64) * r[:, None]
+            near = ok & (np.linalg.norm(p[:, :2] - target, axis=1) < 1.2) & (p[:, 2] > 0.1)
+            keep = np.flatnonzero(on_target | near)
+            if len(keep) > cfg.max_points:
+                keep = np.sort(rng.choice(keep, cfg.max_points, replace=False))
+            n = len(keep)
+            pts[t, :n] = p[keep]
+            mask[t, :n] = True
+            body_hit = hits.body[keep] == 0
+            w = np.stack([1 - hits.bary[keep, 0] - hits.bary[keep, 1], hits.bary[keep, 0], hits.bary[keep, 1]], 1)
+            vert = faces[np.where(body_hit, hits.face[keep], 0), w.argmax(1)]
+            part[t, :n] = np.where(body_hit, self.model.data.sparkle.vertex_joints[vert], BACKGROUND)
+            anchor[t, :n] = np.where(body_hit, self.anchor_of_vertex[vert], -1)
+        s = self.model.data.sparkle
+        J = out.joints.numpy().reshape(1 + k, T, 24, 3)[0]
+        A = verts[0][:, s.anchor_vertices]
+        return {
+            "points": torch.from_numpy(pts), "mask": torch.from_numpy(mask), "part": torch.from_numpy(part),
+            "anchor": torch.from_numpy(anchor), "joints": f32(J), "anchors": f32(A),
+            "global_orient": f32(pose[:T, :3]), "body_pose": f32(pose[:T, 3:]),
+            "betas": f32(bodies[0][2]), "transl": f32(bodies[0][1]),
+            "distance": torch.tensor(d, dtype=torch.float32), "occluders": torch.tensor(k),
+            "sensor": torch.tensor(cfg.sensors.index(name)),
+        }
+
+
+def _tilted(dirs: np.ndarray, az: np.ndarray, tilt: float) -> np.ndarray:
+    """Ray directions (N x 3) raised by `tilt` radians in elevation, each about its own azimuth.
+
+    Near the person (a narrow azimuth window) this equals pitching the sensor towards it.
+    """
+    el = np.arcsin(np.clip(dirs[:, 2], -1, 1)) + tilt
+    return np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], 1).astype(np.float32)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / max(float(np.linalg.norm(v)), 1e-9)
+
+
+def _place(pose: np.ndarray, transl: np.ndarray, xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rotate a motion about z by yaw and move its first frame's pelvis over xy."""
+    from scipy.spatial.transform import Rotation
+
+    Rz = Rotation.from_rotvec([0.0, 0.0, yaw])
+    pose = pose.copy()
+    pose[:, :3] = (Rz * Rotation.from_rotvec(pose[:, :3])).as_rotvec()
+    t = Rz.apply(transl - np.array([transl[0, 0], transl[0, 1], 0.0]))
+    t[:, :2] += xy
+    return pose, t

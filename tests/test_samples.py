@@ -1,0 +1,52 @@
+"""Sparkle training samples streamed from the simulator."""
+
+import numpy as np
+import torch
+
+from sportcap.motion import library
+from sportcap.sim.samples import BACKGROUND, PersonWindows, SampleConfig, split_of
+
+
+def _take(ds, n):
+    it = iter(ds)
+    return [next(it) for _ in range(n)]
+
+
+def test_samples_are_consistent():
+    ds = PersonWindows(SampleConfig(seed=1, window=4))
+    for s in _take(ds, 6):
+        T = 4
+        assert s["points"].shape == (T, 512, 3) and s["joints"].shape == (T, 24, 3) and s["anchors"].shape == (T, 32, 3)
+        m = s["mask"]
+        on = m & (s["part"] < BACKGROUND)
+        assert ((s["part"] >= 0) & (s["part"] <= BACKGROUND)).all()
+        assert (s["anchor"][on] >= 0).all() and (s["anchor"][on] < 32).all() and (s["anchor"][~on] == -1).all()
+        assert 5.0 <= float(s["distance"]) <= 60.0
+        if on.any():
+            # a point labelled with part j is near that part of the person: within 0.5 m of joint j
+            t, i = torch.nonzero(on, as_tuple=True)
+            d = (s["points"][t, i] - s["joints"][t, s["part"][t, i]]).norm(dim=-1)
+            assert float(d.median()) < 0.3 and float(d.max()) < 0.8
+        assert not s["points"][~m].any()  # padding is zero
+        assert torch.isfinite(s["points"]).all() and torch.isfinite(s["body_pose"]).all()
+
+
+def test_same_seed_same_samples_and_distance_spread():
+    a = _take(PersonWindows(SampleConfig(seed=3, window=2)), 12)
+    b = _take(PersonWindows(SampleConfig(seed=3, window=2)), 12)
+    for x, y in zip(a, b):
+        assert torch.equal(x["points"], y["points"]) and torch.equal(x["part"], y["part"])
+    d = np.array([float(s["distance"]) for s in a])
+    assert d.min() < 20 and d.max() > 25
+    near = [s for s in a if float(s["distance"]) < 20]
+    assert all(int((s["mask"] & (s["part"] < BACKGROUND)).sum()) > 10 for s in near)  # a close person is seen
+
+
+def test_train_and_validation_never_share_a_trial():
+    clips = [c for c in library.read() if not c.mirrored]
+    train = {c.trial for c in clips if split_of(c.trial) == "train"}
+    val = {c.trial for c in clips if split_of(c.trial) == "val"}
+    assert not train & val and 0.08 < len(val) / (len(train) + len(val)) < 0.25
+    assert {t for c in clips if split_of(c.trial) == "val" for t in c.tags} >= {"walk", "run_jog"}
+    ds = PersonWindows(SampleConfig(split="val"))
+    assert all(split_of(c.trial) == "val" for c in ds.clips)
