@@ -81,6 +81,30 @@ def _bench_body(args) -> int:
     return 0
 
 
+def _process(args) -> int:
+    from sportcap.process import PipelineConfig, process
+
+    cfg = PipelineConfig.load(args.config)
+    s = process(args.log, args.out, cfg, calibration=args.calibration, progress=not args.quiet)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
+    print(
+        f"processed {s['frames']} frames ({s['points_per_frame']} points each) into {s['tracks']} tracks in {s['seconds']:.1f} s "
+        f"({s['frames_per_s']} frames/s; ms per frame: {stages}); wrote {', '.join(s['outputs'])} in {args.out}"
+    )
+    if s["damaged"]:
+        print(f"sportcap: {args.log}: the log is damaged; processed what could be read (see the warnings)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _eval(args) -> int:
+    from sportcap.evaluate.cli import main_eval
+
+    return main_eval(args.rest)
+
+
 def _bench_samples(args) -> int:
     from sportcap.bench import bench_samples
 
@@ -156,6 +180,19 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_simulate)
 
+    pr = sub.add_parser("process", help="track the players of a recorded multi-LiDAR MCAP log")
+    pr.add_argument("log", type=Path, help="MCAP log with ROS 2 PointCloud2 or foxglove.PointCloud topics")
+    pr.add_argument("--out", required=True, type=Path, help="output folder")
+    pr.add_argument("--config", default=None, help="pipeline YAML (default: configs/pipeline/default.yaml)")
+    pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
+    pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture (not in this version yet: tracking only)")
+    pr.add_argument("--quiet", action="store_true", help="no progress bar")
+    pr.set_defaults(func=_process)
+
+    ev = sub.add_parser("eval", help="score tracks against ground truth (MOTA, IDF1, HOTA); `sportcap eval --help`", add_help=False)
+    ev.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    ev.set_defaults(func=_eval)
+
     rf = sub.add_parser("render-frame", help="draw one frame of a simulated session (bird's-eye and side view) to PNG")
     rf.add_argument("session", help="folder written by `sportcap simulate`")
     rf.add_argument("--frame", type=int, default=0, help="frame index (default 0)")
@@ -196,6 +233,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["eval"]:  # its own parser (argparse cannot pass "--help" through a subcommand)
+        return _eval(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -1,0 +1,173 @@
+"""`sportcap process`: a recorded multi-LiDAR log to tracks, tables, a rerun recording and a Foxglove MCAP.
+
+ingest (frames) -> detect (player candidates) -> track (identities) -> export (writers), one frame
+at a time, so memory stays flat however long the log.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from sportcap.detect import Detector, DetectorConfig
+from sportcap.export import FrameResult
+from sportcap.export.foxglove_mcap import FoxgloveWriter
+from sportcap.export.rerun_log import RerunWriter
+from sportcap.export.tables import MotWriter, TracksCsvWriter
+from sportcap.formats import lidar_mcap
+from sportcap.ingest import frames, read_calibration
+from sportcap.sim.config import find_config
+from sportcap.sim.venue import load_venue
+from sportcap.track import Tracker, TrackerConfig
+
+DEFAULT_CONFIG = "default"
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    venue: str = "football"
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    rrd: bool = True
+    result_mcap: bool = True
+
+    @staticmethod
+    def load(path: str | os.PathLike | None = None) -> "PipelineConfig":
+        """configs/pipeline/<name>.yaml or a YAML path; unknown or mistyped keys name themselves."""
+        file = find_config("pipeline", path or DEFAULT_CONFIG)
+        with open(file) as f:
+            try:
+                doc = yaml.safe_load(f) or {}
+            except yaml.YAMLError as e:
+                raise ValueError(f"{file}: not valid YAML ({str(e).splitlines()[0]})") from None
+        if not isinstance(doc, dict):
+            raise ValueError(f"{file}: expected a mapping of sections, got {type(doc).__name__}")
+        known = {"venue", "detector", "tracker", "outputs"}
+        for key in doc:
+            if key not in known:
+                raise ValueError(f"{file}: unknown key {key!r} (known: {', '.join(sorted(known))})")
+        outputs = doc.get("outputs") or {}
+        for key, value in outputs.items():
+            if key not in ("rrd", "result_mcap") or not isinstance(value, bool):
+                raise ValueError(f"{file}: outputs.{key}: expected rrd / result_mcap: true or false")
+        return PipelineConfig(
+            venue=str(doc.get("venue", "football")),
+            detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
+            tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
+            rrd=outputs.get("rrd", True),
+            result_mcap=outputs.get("result_mcap", True),
+        )
+
+
+@dataclass
+class Timings:
+    """Seconds spent per stage, summed over frames."""
+
+    ingest: float = 0.0
+    detect: float = 0.0
+    track: float = 0.0
+    export: float = 0.0
+
+    def per_frame_ms(self, n: int) -> dict[str, float]:
+        return {k: round(v / max(n, 1) * 1000, 3) for k, v in vars(self).items()}
+
+
+def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConfig, calibration: str | None = None, progress: bool = True) -> dict:
+    """Run the pipeline; returns the summary (also written to out/summary.json)."""
+    from tqdm import tqdm
+
+    log, out = Path(log), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    warnings: list[str] = []
+    poses = read_calibration(calibration) if calibration else lidar_mcap.read_poses(log)
+    venue = load_venue(config.venue)
+    detector = Detector(venue, config.detector)
+    tracker = Tracker(config.tracker)
+    writers = [TracksCsvWriter(out / "tracks.csv"), MotWriter(out / "tracks_mot.txt")]
+    if config.rrd:
+        outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
+        writers.append(RerunWriter(out / "session.rrd", static_points=None, venue_outline=outline))
+    if config.result_mcap:
+        writers.append(FoxgloveWriter(out / "result.mcap", {k: (p.translation, p.rotation) for k, p in poses.items()}))
+    t = Timings()
+    n = n_points = 0
+    ids: set[int] = set()
+    first_stamp = last_stamp = None
+    t_start = time.perf_counter()
+    bar = tqdm(unit="frame", desc="processing", disable=not progress)
+    with ExitStack() as stack:  # on an error every writer drops its temporary file
+        for w in writers:
+            stack.enter_context(w)
+        t0 = time.perf_counter()
+        for frame in frames(log, poses, on_error=warnings.append):
+            t1 = time.perf_counter()
+            _, predicted, _ = tracker.predict(frame.stamp_ns) if n else (None, None, None)
+            det = detector.detect(frame, predicted)
+            t2 = time.perf_counter()
+            tracks = tracker.update(det.detections)
+            t3 = time.perf_counter()
+            result = _result(n, frame.stamp_ns, det, tracks)
+            for w in writers:
+                w.write(result)
+            t4 = time.perf_counter()
+            t.ingest += t1 - t0
+            t.detect += t2 - t1
+            t.track += t3 - t2
+            t.export += t4 - t3
+            n += 1
+            n_points += frame.num_points
+            ids.update(int(i) for i in result.track_ids)
+            first_stamp = frame.stamp_ns if first_stamp is None else first_stamp
+            last_stamp = frame.stamp_ns
+            bar.update(1)
+            t0 = time.perf_counter()
+    bar.close()
+    wall = time.perf_counter() - t_start
+    summary = {
+        "log": str(log), "frames": n, "tracks": len(ids), "points_per_frame": round(n_points / max(n, 1)),
+        "seconds": round(wall, 3), "frames_per_s": round(n / wall, 2) if wall > 0 else None,
+        "per_stage_ms": t.per_frame_ms(n), "first_stamp_ns": first_stamp,
+        "last_stamp_ns": last_stamp, "warnings": warnings, "damaged": any(_is_damage(w) for w in warnings),
+        "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
+    }
+    path = out / "summary.json"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, path)
+    return summary
+
+
+# what lidar_mcap.read says when part of the log is lost; stamps going back, non-finite points and
+# duplicated sweeps are handled and only reported
+_DAMAGE = ("truncated", "crc", "corrupt", "malformed", "skipped its messages", "overrun", "undecodable", "unknown", "undeclared", "not an mcap")
+
+
+def _is_damage(message: str) -> bool:
+    """Reader reports that mean part of the log was lost (the run then exits non-zero)."""
+    m = message.lower()
+    return any(k in m for k in _DAMAGE)
+
+
+def _result(frame: int, stamp_ns: int, det, tracks) -> FrameResult:
+    """The frame's exported view: moving points tagged with the track their cluster fed."""
+    det_to_track = {t.detection: t.track_id for t in tracks if t.detection >= 0}
+    cluster = det.point_cluster
+    point_track = np.full(len(cluster), -1, dtype=np.int32)
+    for d, tid in det_to_track.items():
+        point_track[cluster == d] = tid
+    k = len(tracks)
+    arr = lambda f, shape: np.array([f(t) for t in tracks], dtype=np.float64).reshape(shape)  # noqa: E731
+    return FrameResult(
+        frame=frame, stamp_ns=int(stamp_ns), moving_points=det.moving_points, point_track=point_track,
+        track_ids=np.array([t.track_id for t in tracks], dtype=np.int64),
+        position=arr(lambda t: t.position, (k, 3)), velocity=arr(lambda t: t.velocity, (k, 2)),
+        size=arr(lambda t: t.size, (k, 3)), n_points=np.array([t.n_points for t in tracks], dtype=np.int64),
+        confidence=arr(lambda t: t.confidence, (k,)),
+    )
