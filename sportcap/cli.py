@@ -154,7 +154,7 @@ def _render_frame(args) -> int:
 def _demo(args) -> int:
     from sportcap.demo import run_demo
 
-    return run_demo(Path(args.out))
+    return run_demo(Path(args.out), players=args.players, duration_s=args.duration, seed=args.seed)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,8 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sportcap", description="Multi-LiDAR player tracking and Sparkle body capture.")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="run what sportcap can do end to end on built-in data")
+    d = sub.add_parser("demo", help="simulate a short football session, process it and score it")
     d.add_argument("--out", default="out/demo", help="folder for the demo's outputs (default: out/demo)")
+    d.add_argument("--players", type=int, default=25, help="people on the pitch (default 25: two teams and 3 referees)")
+    d.add_argument("--duration", type=float, default=20.0, help="seconds simulated (default 20)")
+    d.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     d.set_defaults(func=_demo)
 
     s = sub.add_parser("simulate", help="simulate a multi-LiDAR session of play with ground truth")

@@ -1,57 +1,39 @@
-"""`sportcap demo`: run what sportcap can do end to end on built-in data and say what it wrote."""
+"""`sportcap demo`: simulate a short football session, process it, score it, say where everything is."""
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
 
-from sportcap.body.lbs import batch_rodrigues
-from sportcap.body.model import load_body_model
-from sportcap.body.swing_twist import SolverLayout, solve_pose
-from sportcap.motion import library
-from sportcap.motion.render import render
+def run_demo(out: Path, players: int = 25, duration_s: float = 20.0, seed: int = 0) -> int:
+    from sportcap import evaluate
+    from sportcap.process import PipelineConfig, process
+    from sportcap.sim.session import SimConfig, simulate
 
-
-def run_demo(out: Path) -> int:
-    torch.set_num_threads(2)
     t0 = time.time()
-    out.mkdir(parents=True, exist_ok=True)
-    model = load_body_model()
-    clips = library.read()
-    print(f"motion library: {len(clips)} clips, {sum(c.duration_s for c in clips) / 60:.1f} min")
-    clip = next((c for c in clips if "run_jog" in c.tags), clips[0])
-    png = render(model, clip, out / f"{clip.name}.png")
-    print(f"rendered {clip.name} ({clip.description or clip.trial}) to {png}")
-
-    # Sparkle's geometric solver on exact joints and anchors of the whole clip
-    s = model.data.sparkle
-    with torch.no_grad():
-        f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
-        betas = f(clip.betas)[None].expand(clip.frames, -1)
-        posed = model(f(clip.global_orient), f(clip.body_pose), betas, f(clip.transl))
-        rest = model(betas=betas)
-        go, bp, tr, flags = solve_pose(
-            posed.joints, posed.vertices[:, s.anchor_vertices], rest.joints, rest.vertices[:, s.anchor_vertices],
-            SolverLayout.build(s.anchor_joints), f(model.data.weights[s.anchor_vertices]),
-        )
-        R_true = batch_rodrigues(f(clip.pose()).reshape(-1, 3))
-        R_est = batch_rodrigues(torch.cat([go, bp], 1).reshape(-1, 3))
-        cos = (((R_true.transpose(1, 2) @ R_est).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
-        err_deg = float(torch.rad2deg(torch.arccos(cos)).mean())
-    print(f"swing-twist rebuilt {clip.frames} frames x 24 joints from joints + 32 anchors: mean error {err_deg:.3f} deg")
-
-    summary = {
-        "clip": clip.summary(), "render": str(png), "swing_twist_mean_error_deg": err_deg,
-        "library_clips": len(clips), "seconds": round(time.time() - t0, 2),
-    }
-    path = out / "summary.json"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, path)
-    print(f"wrote {png} and {path} in {time.time() - t0:.1f} s")
-    return 0 if np.isfinite(err_deg) else 1
+    out = Path(out)
+    session, result = out / "session", out / "result"
+    print(f"1/3 simulating {duration_s:g} s of football: {players} people, four OS1-128 (seed {seed})")
+    sim = simulate(SimConfig(players=players, duration_s=duration_s, seed=seed), session)
+    print(f"    {sim.frames} frames, {sim.points / max(sim.sweeps, 1):.0f} points a sweep, {sim.frames / sim.seconds:.1f} frames/s")
+    print("2/3 processing the log: detection, tracking, exports")
+    summary = process(session / "session.mcap", result, PipelineConfig.load())
+    print(f"    {summary['frames']} frames, {summary['tracks']} tracks, {summary['frames_per_s']} frames/s")
+    print("3/3 scoring against the ground truth")
+    gt = evaluate.read(session / "gt.npz")
+    pred = evaluate.read(result / "tracks.csv")
+    scores = evaluate.evaluate(gt, pred)
+    report = result / "report.md"
+    evaluate.write_report(scores, gt, pred, report)
+    s = evaluate.summary_json(scores)
+    (result / "scores.json").write_text(json.dumps(s, indent=1))
+    print(f"    MOTA {s['mota']:.3f}  IDF1 {s['idf1']:.3f}  HOTA {s['hota']:.3f}  ID switches {s['num_switches']}")
+    print(f"done in {time.time() - t0:.0f} s:")
+    print(f"  rerun recording   {result / 'session.rrd'}   (rerun {result / 'session.rrd'})")
+    print(f"  Foxglove MCAP     {result / 'result.mcap'}")
+    print(f"  tracks            {result / 'tracks.csv'}")
+    print(f"  report            {report}")
+    print(f"  simulated log     {session / 'session.mcap'} (ground truth {session / 'gt.npz'})")
+    return 1 if summary["damaged"] else 0

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from sportcap.atomic import atomic_path
 from sportcap.detect import Detector, DetectorConfig
 from sportcap.export import FrameResult
 from sportcap.export.foxglove_mcap import FoxgloveWriter
@@ -137,10 +138,8 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         "last_stamp_ns": last_stamp, "warnings": warnings, "damaged": any(_is_damage(w) for w in warnings),
         "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
     }
-    path = out / "summary.json"
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, path)
+    with atomic_path(out / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=1))
     return summary
 
 

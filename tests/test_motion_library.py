@@ -2,7 +2,6 @@ import json
 import shutil
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -141,3 +140,10 @@ def test_cli_render_writes_a_png(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = subprocess.run([sys.executable, "-m", "sportcap.cli", "motions", "render", "nope", "--out", str(out)], capture_output=True, text=True)
     assert bad.returncode != 0 and "nope" in bad.stderr
+
+
+@needs_data
+def test_retarget_leaves_the_callers_model_alone(body):
+    """Regression: retarget called .double() on the model it was given, breaking float32 callers."""
+    retarget(load_source(Path(MOCAP) / "deepmimic" / "cmu01-09" / "02" / "02_01.txt"), body)
+    assert body.v_template.dtype == torch.float32

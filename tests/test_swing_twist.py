@@ -1,4 +1,3 @@
-import numpy as np
 import torch
 
 from sportcap.body.lbs import batch_rodrigues

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sportcap.atomic import atomic_path
 from sportcap.body.skeleton import NUM_JOINTS, PARENTS
 
 FORMAT_VERSION = 1
@@ -120,10 +121,8 @@ def write(path: str | os.PathLike, data: BodyModelData) -> None:
             vertex_joints=data.sparkle.vertex_joints.astype(np.int8),
             m_j2a=data.sparkle.m_j2a.astype(np.float32),
         )
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)
-    os.replace(tmp, path)
 
 
 def read(path: str | os.PathLike = DEFAULT_ASSET) -> BodyModelData:

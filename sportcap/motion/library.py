@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from sportcap.atomic import atomic_path
 from sportcap.body.skeleton import MIRROR, NUM_JOINTS
 
 FORMAT_VERSION = 1
@@ -125,8 +126,7 @@ def write(path: str | os.PathLike, clips: list[MotionClip]) -> None:
         d["tags"] = list(c.tags)
         d["betas"] = [float(b) for b in c.betas]
         meta.append(d)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(
             f,
             format_version=np.array(FORMAT_VERSION),
@@ -135,7 +135,6 @@ def write(path: str | os.PathLike, clips: list[MotionClip]) -> None:
             offsets=np.cumsum([0] + [c.frames for c in clips]).astype(np.int64),
             meta_json=np.array(json.dumps(meta)),
         )
-    os.replace(tmp, path)
 
 
 def read(path: str | os.PathLike = DEFAULT_LIBRARY) -> list[MotionClip]:

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel
 from sportcap.motion.library import MotionClip
 
@@ -57,9 +58,7 @@ def render(model: BodyModel, clip: MotionClip, out: str | os.PathLike, n_frames:
         ax.set_xticks([]), ax.set_yticks([]), ax.set_zticks([])
     fig.suptitle(f"{clip.name}  trial {clip.trial}  [{', '.join(clip.tags)}]  {clip.family}  err {clip.retarget_error_mm:.1f} mm", fontsize=10)
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=80)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=80)
     plt.close(fig)
-    os.replace(tmp, out)
     return out

@@ -99,7 +99,7 @@ def harmonise_spine(joints: np.ndarray, rest_joints: np.ndarray) -> np.ndarray:
 
 def retarget(src: SourceMotion, model: BodyModel, fps: float = 30.0, refine_steps: int = 60) -> MotionClip:
     """A body-model clip that follows `src`, at `fps`, with its mean joint error in mm."""
-    model = model.double()
+    model = BodyModel(model.data).double()  # a float64 copy: .double() would change the caller's module
     mean_rest = model.rest_joints(torch.zeros(1, model.num_betas, dtype=torch.float64))[0].numpy()
     src = replace(src, joints=harmonise_spine(src.joints, mean_rest), ref_joints=harmonise_spine(src.ref_joints, mean_rest))
     betas, scale = fit_shape(model, src)

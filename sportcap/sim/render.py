@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
+from sportcap.atomic import atomic_path
 from sportcap.formats import lidar_mcap
 
 
@@ -52,9 +52,7 @@ def render_frame(session: Path, frame: int, out: Path) -> Path:
     n_players = len(np.unique(lab[~bg]))
     top.set_title(f"{session.name}: frame {frame}, {len(pts)} points, {(~bg).sum()} on {n_players} players")
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, out)
     return out

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
 from sportcap.motion import library
@@ -236,9 +237,8 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
 
 
 def _atomic(path: Path, write) -> Path:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    write(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        write(tmp)
     return path
 
 
