@@ -1,0 +1,57 @@
+# Defaults of the player detector (sportcap.detect.DetectorConfig), to be merged into
+# configs/pipeline/default.yaml as its `detector` section. Metres, seconds, venue frame (ground at
+# z = 0). DetectorConfig.from_dict(section, source) reads it; unknown keys and wrong types are errors.
+detector:
+  # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
+  z_min_m: -0.3
+  z_max_m: 2.6
+  # 2. Ground: drop returns at most this high. The background model already drops the grass, so
+  # this is low and costs only the soles of the shoes (a 0.2 m cut would lose ankles and shins).
+  # A crowned or sloped pitch needs more, or a ground model.
+  ground_z_m: 0.08
+  # 3. Background: per sensor, a range image of the farthest surface each beam keeps seeing,
+  # learned from the log (no empty-scene capture). Moving = closer than it by margin_m. A cell with
+  # no return for sky_s gets an infinite background (sky); one whose returns stay closer for
+  # adopt_s takes the closer range (a player standing still that long fades into it).
+  background_margin_m: 0.3
+  background_adopt_s: 20.0
+  background_sky_s: 0.5
+  # Columns of a spinning sensor's range image: 0 = learn from its first sweep (and each ring's
+  # azimuth offset); non-spinning scanners get a grid of background_bin_deg over elevation x azimuth.
+  background_columns: 0
+  background_bin_deg: 0.35
+  # 4. Clustering on a bird's-eye grid: cell size, and dilation that links cells up to 2 x link_m
+  # apart (a far player is a few scan lines 0.2-0.4 m apart).
+  cell_m: 0.1
+  link_m: 0.2
+  # Splitting players in contact by height peaks: a peak is the highest cell within peak_radius_m
+  # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
+  # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
+  # head_radius_m). Only clusters that one sensor sees with split_min_points points are split; each
+  # part keeps part_min_fraction of the points.
+  peak_split: true
+  peak_radius_m: 0.25
+  peak_min_z_m: 0.7
+  peak_min_sep_m: 0.35
+  peak_min_dip_m: 0.15
+  head_radius_m: 0.15
+  split_min_points: 20
+  part_min_fraction: 0.2
+  # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
+  # more predictions than height peaks is split by the nearest prediction.
+  predicted_radius_m: 0.3
+  # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
+  # reliable_points or more: a far player's few returns may all be below the chest; the low bound
+  # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
+  # than max_length_m along it (unsynchronised sensors see a runner up to 0.9 m apart in a frame);
+  # long and thin (a crossbar, a net's edge).
+  min_points: 3
+  reliable_points: 10
+  min_top_m: 0.5
+  max_top_m: 2.4
+  max_width_m: 1.4
+  max_length_m: 2.5
+  thin_min_length_m: 1.0
+  thin_max_width_m: 0.15
+  # Confidence = (1 - exp(-points / confidence_points)) x height score x footprint score, in [0, 1].
+  confidence_points: 6.0

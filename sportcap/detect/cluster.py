@@ -1,0 +1,282 @@
+"""Bird's-eye clustering of moving points: linked cells of a 0.1 m grid, then splits of merged players.
+
+Cost follows the occupied area, not the pitch: points are first grouped on a coarse grid (cells
+wider than the linking distance, so no fine cluster spans two groups), and only the groups'
+bounding boxes are rasterised at the fine size, packed side by side with empty margins into one
+small image that every filter runs on once.
+
+Linking: far players come as a few vertical scan lines up to 0.4 m apart (0.35 degree columns at
+60 m), so occupied cells are dilated by `link_cells` before 8-connected labelling. Players in
+contact then share a cluster and are split by height peaks (a head each, with a dip between) or,
+where the tracker predicts more players in the cluster than it has peaks, by the nearest
+predicted position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+_EIGHT = np.ones((3, 3), bool)
+
+
+def disk(radius: int) -> np.ndarray:
+    """(2 r + 1, 2 r + 1) bool disk of cells within `radius` cells of the centre."""
+    d = np.arange(-radius, radius + 1)
+    return d[:, None] ** 2 + d[None, :] ** 2 <= radius * radius + radius  # + r: a rounder small disk
+
+
+@dataclass(frozen=True)
+class Raster:
+    """Groups of points rasterised into one packed image.
+
+    cell (M, 2) int64: each point's packed cell; occupied, height (H, W): occupancy and per-cell max
+    z (0 where empty); label (H, W) int32: 8-connected components of the dilated occupancy (0 =
+    none); group g occupies packed rows from start[g] on, world cell = packed cell - shift[g].
+    coarse (C0, C1) int32: coarse group label + 1 per coarse cell, offset by coarse_min.
+    """
+
+    cell: np.ndarray
+    occupied: np.ndarray
+    height: np.ndarray
+    label: np.ndarray
+    components: int
+    start: np.ndarray
+    shift: np.ndarray
+    coarse: np.ndarray
+    coarse_min: np.ndarray
+    coarse_cells: int
+    cell_m: float
+
+
+def rasterise(xy: np.ndarray, z: np.ndarray, cell_m: float, link_cells: int, pad_cells: int) -> Raster:
+    """Rasterise (M, 2) ground-plane points with heights (M,), M >= 1 (see the module docstring)."""
+    c = np.floor(xy / cell_m).astype(np.int64)
+    S = 2 * link_cells + 2  # dilated cells further apart than 2 r + 1 cells cannot touch
+    cc = c // S
+    cmin = cc.min(0)
+    cc -= cmin
+    occ = np.zeros(tuple(cc.max(0) + 1), bool)
+    occ[cc[:, 0], cc[:, 1]] = True
+    coarse, G = ndimage.label(occ, _EIGHT)
+    g = coarse[cc[:, 0], cc[:, 1]] - 1
+    lo = np.full((G, 2), np.iinfo(np.int64).max)
+    hi = np.full((G, 2), np.iinfo(np.int64).min)
+    np.minimum.at(lo, g, c)
+    np.maximum.at(hi, g, c)
+    size = hi - lo + 1 + 2 * pad_cells
+    start = np.cumsum(size[:, 0]) - size[:, 0]
+    shift = np.stack([start + pad_cells, np.full(G, pad_cells)], 1) - lo
+    p = c + shift[g]
+    occupied = np.zeros((int(size[:, 0].sum()), int(size[:, 1].max())), bool)
+    occupied[p[:, 0], p[:, 1]] = True
+    height = np.zeros(occupied.shape, np.float32)
+    np.maximum.at(height, (p[:, 0], p[:, 1]), z.astype(np.float32))
+    label, n = ndimage.label(ndimage.binary_dilation(occupied, disk(link_cells)), _EIGHT)
+    return Raster(p, occupied, height, label.astype(np.int32), int(n), start, shift, coarse.astype(np.int32), cmin, S,
+                  cell_m)
+
+
+def locate(r: Raster, xy: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Component (0-based, -1 = none) of each (K, 2) ground-plane position: the one at its cell, or
+    the nearest within `radius_cells` (a prediction can be a little off its cluster)."""
+    if len(xy) == 0:
+        return np.zeros(0, np.int64)
+    c = np.floor(xy / r.cell_m).astype(np.int64)
+    d = np.arange(-radius_cells, radius_cells + 1)
+    off = np.stack(np.meshgrid(d, d, indexing="ij"), -1).reshape(-1, 2)
+    off = off[np.argsort((off**2).sum(1), kind="stable")]  # nearest first
+    q = c[:, None, :] + off[None]  # (K, W, 2) world cells
+    cc = q // r.coarse_cells - r.coarse_min
+    inside = ((cc >= 0) & (cc < r.coarse.shape)).all(-1)
+    g = np.where(inside, r.coarse[np.where(inside, cc[..., 0], 0), np.where(inside, cc[..., 1], 0)] - 1, -1)
+    p = q + r.shift[np.maximum(g, 0)]
+    inside &= (g >= 0) & ((p >= 0) & (p < r.label.shape)).all(-1)
+    lab = np.where(inside, r.label[np.where(inside, p[..., 0], 0), np.where(inside, p[..., 1], 0)], 0)
+    first = np.argmax(lab > 0, axis=1)
+    return lab[np.arange(len(xy)), first].astype(np.int64) - 1
+
+
+def height_peaks(r: Raster, radius_cells: int, min_z: float) -> np.ndarray:
+    """Packed cells (P, 2) that are the highest within `radius_cells` and at least `min_z` high."""
+    top = ndimage.maximum_filter(r.height, footprint=disk(radius_cells), mode="constant")
+    return np.argwhere(r.occupied & (r.height >= top) & (r.height >= min_z))
+
+
+def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b: np.ndarray, head_r: float,
+             step: float, sensors: np.ndarray) -> float:
+    """The deepest dip any one sensor sees between two heads at ground-plane points a, b (2,).
+
+    For each sensor in `sensors`: its highest points within `head_r` of a and of b, and the
+    highest of its points in each `step`-long bin of the corridor (2 head_r wide) between them;
+    the dip is the lower head minus the lowest bin that holds points. An empty corridor is no
+    evidence (a far sensor's scan lines are 0.2-0.4 m apart), nor are heads that one sensor does
+    not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points.
+    """
+    seg = b - a
+    L = float(np.hypot(*seg))
+    d = xy - a
+    t = (d @ seg) / L  # along, m
+    off = np.abs(d[:, 0] * seg[1] - d[:, 1] * seg[0]) / L  # across, m
+    S = int(max(sensor.max(), sensors.max(initial=0))) + 1
+    top_a, top_b = np.full(S, -np.inf), np.full(S, -np.inf)
+    na, nb = np.hypot(*d.T) <= head_r, np.hypot(*(xy - b).T) <= head_r
+    np.maximum.at(top_a, sensor[na], z[na])
+    np.maximum.at(top_b, sensor[nb], z[nb])
+    mid = (off <= head_r) & (t >= head_r) & (t <= L - head_r)
+    nbins = max(int(np.ceil((L - 2 * head_r) / step)), 1)
+    prof = np.full((S, nbins), -np.inf)
+    np.maximum.at(prof, (sensor[mid], np.minimum(((t[mid] - head_r) / step).astype(np.int64), nbins - 1)), z[mid])
+    low = np.where(np.isfinite(prof), prof, np.inf).min(1)
+    dips = np.minimum(top_a, top_b) - low
+    return float(np.max(np.where(np.isfinite(dips), dips, -np.inf)[sensors], initial=-np.inf))
+
+
+def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, comp: np.ndarray,
+                min_sensor_points: int, min_sep_m: float, min_dip_m: float, head_r: float) -> dict[int, np.ndarray]:
+    """Ground-plane positions (S, 2), S >= 2, of the heads of each component that holds more than one.
+
+    Only a component that some sensor sees with `min_sensor_points` points can be split: a far
+    player is a few scan lines whose tops look like heads. Its peaks are taken highest first, and
+    one is kept if, against every kept one, it is `min_sep_m` away and one sensor sees a dip of
+    `min_dip_m` between them (see head_dip). One sensor sees a player at one instant, while
+    unsynchronised sensors see a runner at places up to a metre apart: heads that only different
+    sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
+    """
+    pcomp = r.label[peaks[:, 0], peaks[:, 1]] - 1
+    S = int(sensor.max()) + 1
+    per = np.zeros((r.components, S), np.int64)
+    np.add.at(per, (comp, sensor), 1)
+    dense = per.max(1) >= min_sensor_points
+    many = np.flatnonzero((np.bincount(pcomp, minlength=r.components) >= 2) & dense)
+    out: dict[int, np.ndarray] = {}
+    if len(many) == 0:
+        return out
+    order = np.argsort(comp, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(np.bincount(comp, minlength=r.components))])
+    for k in many:
+        p = peaks[pcomp == k]
+        p = p[np.argsort(-r.height[p[:, 0], p[:, 1]], kind="stable")]
+        g = np.searchsorted(r.start, p[:, 0], side="right") - 1
+        pxy = (p - r.shift[g] + 0.5) * r.cell_m
+        idx = order[bounds[k]:bounds[k + 1]]
+        views = np.flatnonzero(per[k] >= max(min_sensor_points // 2, 1))
+        kept: list[int] = []
+        for i in range(len(p)):
+            if all(np.hypot(*(pxy[i] - pxy[j])) >= min_sep_m
+                   and head_dip(xy[idx], z[idx], sensor[idx], pxy[j], pxy[i], head_r, r.cell_m, views) >= min_dip_m
+                   for j in kept):
+                kept.append(i)
+        if len(kept) >= 2:
+            out[int(k)] = pxy[kept]
+    return out
+
+
+def voronoi(xy: np.ndarray, seeds: np.ndarray, min_points: int) -> np.ndarray:
+    """Nearest seed (S,) of each (M, 2) point, dropping seeds left with fewer than `min_points`
+    points (smallest first): (M,) int64 index into the seeds that remain, renumbered 0.."""
+    alive = np.ones(len(seeds), bool)
+    while True:
+        idx = np.flatnonzero(alive)
+        d = ((xy[:, None, :] - seeds[None, idx]) ** 2).sum(-1)
+        near = d.argmin(1)
+        count = np.bincount(near, minlength=len(idx))
+        if len(idx) == 1 or count.min() >= min_points:
+            return near
+        alive[idx[count.argmin()]] = False
+
+
+def cluster(
+    xy: np.ndarray,
+    z: np.ndarray,
+    sensor: np.ndarray | None = None,
+    *,
+    cell_m: float = 0.1,
+    link_m: float = 0.2,
+    peak_split: bool = True,
+    peak_radius_m: float = 0.25,
+    peak_min_z_m: float = 0.7,
+    peak_min_sep_m: float = 0.35,
+    peak_min_dip_m: float = 0.15,
+    head_radius_m: float = 0.15,
+    split_min_points: int = 20,
+    part_min_fraction: float = 0.2,
+    predicted: np.ndarray | None = None,
+    predicted_radius_m: float = 0.3,
+) -> tuple[np.ndarray, int]:
+    """Clusters of (M, 2) ground-plane points with heights (M,) from sensors (M,) (small ints; None:
+    one sensor): (M,) int32 cluster per point, count.
+
+    A linked component that a sensor sees with `split_min_points` points and that has two or more
+    separated height peaks (see split_seeds) is split among its peaks; one with more (K, 2)
+    `predicted` positions (within `predicted_radius_m`) than peaks is split among those, by the
+    nearest. A split part keeps at least `part_min_fraction` of the component's points, or its
+    seed is dropped.
+    """
+    M = len(xy)
+    if M == 0:
+        return np.zeros(0, np.int32), 0
+    link = max(round(link_m / cell_m), 0)
+    radius = max(round(peak_radius_m / cell_m), 1)
+    r = rasterise(xy, z, cell_m, link, max(link, radius) + 1)
+    comp = r.label[r.cell[:, 0], r.cell[:, 1]] - 1
+    n_comp = np.bincount(comp, minlength=r.components)
+    seeds_xy: dict[int, np.ndarray] = {}
+    if peak_split:
+        sensor = np.zeros(M, np.int64) if sensor is None else sensor.astype(np.int64)
+        seeds_xy.update(split_seeds(r, height_peaks(r, radius, peak_min_z_m), xy, z, sensor, comp, split_min_points,
+                                    peak_min_sep_m, peak_min_dip_m, head_radius_m))
+    if predicted is not None and len(predicted):
+        pred = np.asarray(predicted, np.float64).reshape(-1, 2)
+        at = locate(r, pred, round(predicted_radius_m / cell_m))
+        for k in np.unique(at[at >= 0]):
+            here = pred[at == k]
+            if len(here) >= 2 and len(here) > len(seeds_xy.get(k, ())):
+                seeds_xy[k] = here
+    out = comp.astype(np.int64)
+    n = r.components
+    if seeds_xy:
+        order = np.argsort(comp, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(n_comp)])
+        for k, s in seeds_xy.items():
+            idx = order[bounds[k]:bounds[k + 1]]
+            part = voronoi(xy[idx], s, max(int(np.ceil(part_min_fraction * len(idx))), 1))
+            out[idx[part > 0]] = n + part[part > 0] - 1
+            n += int(part.max())
+    return out.astype(np.int32), int(n)
+
+
+@dataclass(frozen=True)
+class ClusterShape:
+    """Per cluster (D,): points, ground-plane centre (D, 2), top and bottom z, footprint length
+    and width (extent of the points along and across their principal axis)."""
+
+    n_points: np.ndarray
+    centre: np.ndarray
+    top: np.ndarray
+    bottom: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+
+
+def shapes(xyz: np.ndarray, label: np.ndarray, n: int) -> ClusterShape:
+    """Shape of each of `n` clusters of (M, 3) points labelled (M,) 0..n-1 (all vectorised)."""
+    cnt = np.bincount(label, minlength=n).astype(np.float64)
+    w = np.maximum(cnt, 1)
+    x, y, z = (xyz[:, i].astype(np.float64) for i in range(3))
+    mx, my = np.bincount(label, x, n) / w, np.bincount(label, y, n) / w
+    dx, dy = x - mx[label], y - my[label]
+    cxx, cyy, cxy = (np.bincount(label, v, n) for v in (dx * dx, dy * dy, dx * dy))
+    th = 0.5 * np.arctan2(2 * cxy, cxx - cyy)  # principal axis
+    u = dx * np.cos(th)[label] + dy * np.sin(th)[label]
+    v = -dx * np.sin(th)[label] + dy * np.cos(th)[label]
+    ext = []
+    for a in (u, v, z):
+        lo, hi = np.full(n, np.inf), np.full(n, -np.inf)
+        np.minimum.at(lo, label, a)
+        np.maximum.at(hi, label, a)
+        ext.append((lo, hi))
+    (ulo, uhi), (vlo, vhi), (zlo, zhi) = ext
+    return ClusterShape(cnt.astype(np.int64), np.stack([mx, my], 1), zhi, zlo, uhi - ulo, vhi - vlo)

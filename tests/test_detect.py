@@ -1,0 +1,276 @@
+"""Player detection: background model, grid clustering and splits, rejection, config, and recall /
+precision against the simulator's ground truth on short open-play and corner sessions."""
+
+import numpy as np
+import pytest
+import yaml
+
+from sportcap.detect import Detections, Detector, DetectorConfig, find_players, score_frame
+from sportcap.detect.background import RangeBackground, learn_layout
+from sportcap.ingest import Frame, Scan, frames
+from sportcap.sim.config import CONFIG_DIR
+from sportcap.sim.venue import load_venue
+
+RNG = np.random.default_rng(0)
+
+
+# --- synthetic scenes -------------------------------------------------------------------------
+
+def person(cx: float, cy: float, height: float = 1.8, n: int = 400, rng=RNG) -> np.ndarray:
+    """(n, 3) points on a standing body: a 0.18 m torso up to the shoulders, a 0.1 m head above."""
+    k = n * 3 // 4
+    a = rng.uniform(0, 2 * np.pi, n)
+    r = np.where(np.arange(n) < k, 0.18, 0.1)
+    z = np.where(np.arange(n) < k, rng.uniform(0.1, height - 0.3, n), rng.uniform(height - 0.25, height, n))
+    return np.column_stack([cx + r * np.cos(a), cy + r * np.sin(a), z])
+
+
+def spin_scan(t_ns: int, walls=(), people=(), sensor_z: float = 6.0, rings: int = 32, cols: int = 720,
+              name: str = "s0") -> Scan:
+    """One sweep of a spinning sensor at (0, 0, sensor_z) over flat ground, with static walls
+    (x0, y0, x1, y1, height: a vertical rectangle) and people ((x, y): 0.25 m cylinders, 1.8 m).
+    labels[:, 0] is the person index (-1 for ground and walls)."""
+    el = np.radians(np.linspace(-35.0, 5.0, rings))
+    col = np.repeat(np.arange(cols), rings)
+    ring = np.tile(np.arange(rings), cols)
+    az = -2 * np.pi * col / cols
+    d = np.column_stack([np.cos(el[ring]) * np.cos(az), np.cos(el[ring]) * np.sin(az), np.sin(el[ring])])
+    o = np.array([0.0, 0.0, sensor_z])
+    best = np.where(d[:, 2] < 0, -sensor_z / np.minimum(d[:, 2], -1e-9), np.inf)
+    who = np.full(len(d), -1)
+    for x0, y0, x1, y1, h in walls:
+        e = np.array([x1 - x0, y1 - y0])
+        nrm = np.array([-e[1], e[0]])
+        den = d[:, :2] @ nrm
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (np.array([x0, y0]) @ nrm) / den
+        p = o + t[:, None] * d
+        s = ((p[:, :2] - [x0, y0]) @ e) / (e @ e)
+        hit = (t > 0) & (s >= 0) & (s <= 1) & (p[:, 2] >= 0) & (p[:, 2] <= h) & (t < best)
+        best = np.where(hit, t, best)
+        who[hit] = -1
+    for i, (px, py) in enumerate(people):
+        dx, dy = d[:, 0], d[:, 1]
+        a = dx * dx + dy * dy
+        b = -2 * (dx * px + dy * py)
+        c = px * px + py * py - 0.25**2
+        disc = b * b - 4 * a * c
+        with np.errstate(invalid="ignore"):
+            t = (-b - np.sqrt(disc)) / (2 * a)
+        z = sensor_z + t * d[:, 2]
+        hit = (disc > 0) & (t > 0) & (z >= 0) & (z <= 1.8) & (t < best)
+        best = np.where(hit, t, best)
+        who[hit] = i
+    keep = np.isfinite(best) & (best < 100)
+    sp = (d[keep] * best[keep, None]).astype(np.float32)
+    labels = np.column_stack([who[keep], np.full(keep.sum(), -1)]).astype(np.int16)
+    return Scan(name, t_ns, sp + o.astype(np.float32), sp, ring[keep].astype(np.uint16),
+                np.full(keep.sum(), t_ns, np.int64), np.ones(keep.sum(), np.float32), labels)
+
+
+def moving_of(bg: RangeBackground, scan: Scan) -> np.ndarray:
+    return bg.apply(scan.sensor, scan.stamp_ns, scan.sensor_points, scan.ring)
+
+
+# --- background model -------------------------------------------------------------------------
+
+def test_layout_is_learned_from_one_sweep():
+    s = spin_scan(0, walls=[(20, -30, 20, 30, 3.0)])
+    L = learn_layout(s.sensor_points, s.ring)
+    assert L.spinning and L.columns == 720 and L.rows == int(s.ring.max()) + 1  # top rings saw only sky
+    assert np.abs(L.phase).max() < 1e-4
+
+
+def test_static_wall_is_background_and_a_walker_is_not():
+    bg = RangeBackground()
+    wall = (20, -30, 20, 30, 3.0)
+    sizes = None
+    for k in range(30):  # 3 s at 10 Hz; the walker crosses in front of the wall at 1.5 m/s
+        s = spin_scan(k * 100_000_000, walls=[wall], people=[(12.0, -2.0 + 0.15 * k)])
+        m = moving_of(bg, s)
+        body = s.labels[:, 0] == 0
+        if k == 0:
+            sizes = bg.background(s.sensor).shape
+            continue
+        assert not m[~body].any(), f"sweep {k}: wall or ground kept as moving"
+        if k >= 5:  # the first sweep learned him as background where he stood, until he left that spot
+            assert m[body].mean() > 0.9, f"sweep {k}: walker recall {m[body].mean():.2f}"
+    assert bg.background(s.sensor).shape == sizes  # memory constant
+
+
+def test_new_static_object_is_adopted_and_sky_is_far():
+    bg = RangeBackground(adopt_s=1.0, sky_s=0.5)
+    wall = (15, -5, 15, 5, 2.0)
+    counts = []
+    for k in range(30):
+        s = spin_scan(k * 100_000_000, walls=[wall] if k >= 5 else [])
+        counts.append(int(moving_of(bg, s).sum()))
+    assert counts[0] == 0 and all(c == 0 for c in counts[1:5])
+    assert counts[6] > 50  # a newly placed object is moving at first ...
+    assert all(c == 0 for c in counts[17:]), counts  # ... and background after adopt_s (10 sweeps)
+
+
+def test_player_against_the_sky_is_moving():
+    bg = RangeBackground(sky_s=0.5)
+    for k in range(8):  # beams near and above the horizon never return: an infinite background
+        moving_of(bg, spin_scan(k * 100_000_000, sensor_z=1.0))
+    rows = bg.background("s0").shape[0]
+    s = spin_scan(800_000_000, people=[(5.0, 0.0)], sensor_z=1.0)
+    body = s.labels[:, 0] == 0
+    assert (body & (s.ring >= rows)).sum() > 10  # rings that never returned before
+    m = moving_of(bg, s)
+    assert m[body & (s.points[:, 2] > 0.3)].all()  # lower, the grass behind the feet is within the margin
+
+
+def test_missing_returns_are_ignored():
+    bg = RangeBackground()
+    for k in range(4):
+        s = spin_scan(k * 100_000_000, people=[(10.0, 0.5 * k)])
+        sp = s.sensor_points.copy()
+        sp[::7] = 0.0  # how drivers mark missing returns
+        sp[3::7] = np.nan
+        m = bg.apply(s.sensor, s.stamp_ns, sp, s.ring)
+        assert not m[::7].any() and not m[3::7].any()
+    assert bg.layout("s0").spinning and np.isfinite(bg.background("s0")).any()
+    assert not np.isnan(bg.background("s0")).any()
+
+
+def test_standing_player_at_start_is_found_once_he_moves():
+    bg = RangeBackground()
+    for k in range(12):
+        y = 0.0 if k < 5 else 0.2 * (k - 4)  # standing, then walking across the sensor's view
+        s = spin_scan(k * 100_000_000, people=[(10.0, y)])
+        m = moving_of(bg, s)
+    assert m[(s.labels[:, 0] == 0) & (s.points[:, 2] > 0.3)].all()
+
+
+# --- clustering, splits and rejection ---------------------------------------------------------
+
+def test_two_players_half_a_metre_apart_split_by_head_peaks():
+    pts = np.concatenate([person(0.0, 0.0), person(0.5, 0.0)])
+    out = find_players(pts, DetectorConfig())
+    d = out.detections
+    assert len(d.n_points) == 2
+    x = np.sort(d.position[:, 0])
+    assert abs(x[0]) < 0.12 and abs(x[1] - 0.5) < 0.12
+    assert np.allclose(d.position[:, 2], 1.8, atol=0.05)
+    for a in (d.position, d.size, d.confidence):
+        assert np.isfinite(a).all()
+    assert (d.confidence > 0.5).all() and (d.confidence <= 1).all()
+    assert len(out.point_cluster) == len(pts) and (out.point_cluster >= 0).all()
+    # without the split they are one (wide) cluster
+    assert len(find_players(pts, DetectorConfig(peak_split=False)).detections.n_points) == 1
+
+
+def test_tracker_predictions_split_what_geometry_cannot():
+    pts = np.concatenate([person(0.0, 0.0), person(0.28, 0.0)])  # heads too close to be two peaks
+    cfg = DetectorConfig()
+    assert len(find_players(pts, cfg).detections.n_points) == 1
+    d = find_players(pts, cfg, predicted=np.array([[0.0, 0.05], [0.3, -0.05], [20.0, 0.0]])).detections
+    assert len(d.n_points) == 2
+    assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.28], atol=0.12)
+
+
+def test_far_player_in_a_few_scan_lines_is_one_detection():
+    lines = [np.column_stack([np.full(5, 0.3 * i), np.zeros(5), np.linspace(0.2, 1.75, 5)]) for i in range(3)]
+    d = find_players(np.concatenate(lines), DetectorConfig()).detections
+    assert len(d.n_points) == 1 and d.n_points[0] == 15
+
+
+def test_goal_post_and_crossbar_are_rejected():
+    z = np.arange(0.1, 2.5, 0.02)
+    post = np.column_stack([RNG.normal(0, 0.02, len(z)), RNG.normal(5, 0.02, len(z)), z])
+    y = np.arange(-3.66, 3.66, 0.03)
+    bar = np.column_stack([RNG.normal(10, 0.03, len(y)), y, RNG.normal(2.45, 0.03, len(y))])
+    out = find_players(np.concatenate([post, bar]), DetectorConfig())
+    assert len(out.detections.n_points) == 0 and (out.point_cluster == -1).all()
+
+
+def test_empty_frame():
+    det = Detector(load_venue("football"))
+    for scans in ((), (spin_scan(0),)):
+        out = det.detect(Frame(0, 0, scans))
+        assert isinstance(out.detections, Detections)
+        assert out.detections.position.shape == (0, 3) and out.detections.size.shape == (0, 3)
+        assert len(out.detections.n_points) == 0 and len(out.detection_time_ns) == 0
+        assert out.moving_points.shape == (0, 3) and out.stats["detections"] == 0
+    out = find_players(np.zeros((0, 3)), DetectorConfig())
+    assert out.detections.position.shape == (0, 3) and out.clusters == 0
+
+
+# --- config -----------------------------------------------------------------------------------
+
+def test_config_yaml_holds_the_defaults_and_bad_keys_fail():
+    doc = yaml.safe_load((CONFIG_DIR / "pipeline" / "detector.yaml").read_text())
+    assert DetectorConfig.from_dict(doc["detector"], "detector.yaml") == DetectorConfig()
+    assert DetectorConfig.from_dict({"min_points": 5, "link_m": 1}, "x.yaml").link_m == 1.0
+    cases = [
+        ({"min_point": 5}, "x.yaml: detector.min_point: unknown key (did you mean 'min_points'?)"),
+        ({"min_points": 2.5}, "x.yaml: detector.min_points: expected an integer"),
+        ({"cell_m": "a"}, "x.yaml: detector.cell_m: expected a number"),
+        ({"peak_split": 1}, "x.yaml: detector.peak_split: expected true or false"),
+        ({"cell_m": -1.0}, "x.yaml: detector.cell_m: expected a value in"),
+    ]
+    for d, msg in cases:
+        with pytest.raises(ValueError) as e:
+            DetectorConfig.from_dict(d, "x.yaml")
+        assert str(e.value).startswith(msg) and "\n" not in str(e.value)
+
+
+# --- simulated sessions -----------------------------------------------------------------------
+
+WARMUP = 10  # frames; the background is learned after one sweep, players standing still then move
+
+
+def _simulate(tmp_path_factory, name, **kw):
+    from sportcap.sim.session import SimConfig, simulate
+
+    out = tmp_path_factory.mktemp(name)
+    simulate(SimConfig(**kw), out, progress=False)
+    return out
+
+
+def _score(session, configs):
+    """Per config: detection (tp, fp, fn) and point recall / background fraction after warm-up."""
+    gt = np.load(session / "gt.npz")
+    pel, stamps = gt["joints"][:, :, 0, :2].astype(np.float64), gt["timestamps_ns"]
+    venue = load_venue("football")
+    dets = [Detector(venue, c) for c in configs]
+    tot = np.zeros((len(configs), 3), int)
+    pts = np.zeros((len(configs), 3), int)  # player points kept, player points, background kept
+    for f in frames(session / "session.mcap"):
+        outs = [d.detect(f) for d in dets]
+        if f.index < WARMUP or len(f.scans) < 4:  # the last, partial frame has fewer sweeps
+            continue
+        lab = np.concatenate([s.labels[:, 0] for s in f.scans])
+        for i, out in enumerate(outs):
+            tot[i] += score_frame(out, pel, stamps)[:3]
+            ml = lab[out.moving_index]
+            pts[i] += [(ml >= 0).sum(), (lab >= 0).sum(), (ml < 0).sum()]
+    return tot, pts
+
+
+@pytest.fixture(scope="module")
+def open_play(tmp_path_factory):
+    return _simulate(tmp_path_factory, "open", players=22, duration_s=3.0, seed=3, scenario="open")
+
+
+@pytest.fixture(scope="module")
+def corner(tmp_path_factory):
+    return _simulate(tmp_path_factory, "corner", players=12, duration_s=4.0, seed=4, scenario="corner")
+
+
+def test_open_play_recall_and_precision(open_play):
+    (tp, fp, fn), (kept, player, bg) = (a[0] for a in _score(open_play, [DetectorConfig()]))
+    assert kept / player >= 0.9, f"point recall {kept / player:.3f}"
+    assert bg / (kept + bg) < 0.01, f"background share of moving points {bg / (kept + bg):.4f}"
+    assert tp + fn >= 22 * 15
+    assert tp / (tp + fn) >= 0.97 and tp / (tp + fp) >= 0.97, (tp, fp, fn)
+
+
+def test_corner_head_peak_split_keeps_players_in_contact_apart(corner):
+    tot, _ = _score(corner, [DetectorConfig(), DetectorConfig(peak_split=False)])
+    recall = tot[:, 0] / (tot[:, 0] + tot[:, 2])
+    assert recall[0] >= 0.9, tot
+    assert recall[1] < recall[0] - 0.05, recall
+    assert tot[0, 0] / (tot[0, 0] + tot[0, 1]) >= 0.9, tot
