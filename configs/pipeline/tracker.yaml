@@ -1,0 +1,42 @@
+# Defaults of the ground-plane player tracker (sportcap.track.TrackerConfig), to be merged into
+# configs/pipeline/default.yaml as its `tracker` section. Metres, seconds, venue frame.
+tracker:
+  # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
+  # only extends tracks matched in the previous frame (ByteTrack's second pass); below is ignored.
+  high_thresh: 0.5
+  low_thresh: 0.1
+  # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
+  # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
+  # accelerates hard, cost identities), and a hard distance gate that widens by
+  # lost_gate_growth_mps per second a track has coasted (a hidden player may stop or turn), up to
+  # lost_gate_max_m.
+  chi2_gate: 11.83
+  gate_m: 2.5
+  lost_gate_growth_mps: 4.0
+  lost_gate_max_m: 10.0
+  # Life cycle: a new track is confirmed after min_hits matched frames within its first
+  # confirm_window frames and deleted as soon as that is out of reach (confirm_window = min_hits:
+  # deleted on its first miss). A confirmed track that misses a frame is lost; it coasts and can
+  # be re-found while it has gone no more than max_lost_s without a detection.
+  min_hits: 3
+  confirm_window: 4
+  max_lost_s: 2.0
+  # Motion and measurement model: white acceleration (players accelerate at 4-6 m/s^2; at 4 the
+  # filter lags behind hard accelerations enough to lose some), cluster
+  # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
+  # 1/sqrt(n)), velocity unknown at birth.
+  accel_sigma_mps2: 5.0
+  meas_sigma_m: 0.12
+  meas_ref_points: 20.0
+  init_velocity_sigma_mps: 5.0
+  # Height (top of the cluster): measurement noise and random-walk rate (m per sqrt(s)); jumps.
+  height_sigma_m: 0.1
+  height_rate_sigma: 1.0
+  # Weight of a new detection in the exponentially smoothed size.
+  size_smoothing: 0.3
+  # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last
+  # detection, so it does not keep the velocity it had before the gap.
+  oc_reupdate: true
+  # Also report lost tracks (state "lost", predicted position) for this long without a detection;
+  # 0 reports only tracks matched in the frame.
+  report_lost_s: 0.0

@@ -1,0 +1,359 @@
+"""Multi-object tracking of players on the ground plane.
+
+A SORT-family tracker: one constant-velocity Kalman filter per player (`kalman`), association
+gated by the Mahalanobis distance (chi-square) and a hard distance gate and costed by the Gaussian
+negative log-likelihood, Hungarian assignment in ByteTrack's passes (high-confidence detections to
+active tracks, then to lost ones, low-confidence ones only to extend active tracks, then the rest
+to tentative tracks), a tentative / confirmed / lost life cycle that keeps identities through
+occlusions of up to `max_lost_s`, and OC-SORT's re-update of a track found again after a gap.
+
+Reporting: `Tracker.update` returns the confirmed tracks matched in that frame. Lost (coasting)
+tracks are reported too, with state "lost", while they have gone without a detection for at most
+`report_lost_s` (default 0: never). Tentative tracks are never reported.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from sportcap.track import kalman
+
+TENTATIVE, CONFIRMED, LOST = "tentative", "confirmed", "lost"
+
+
+@dataclass(frozen=True, eq=False)  # arrays: compare fields explicitly
+class Detections:
+    """One frame's player candidates (D of them), venue frame, metres.
+
+    stamp_ns: frame time. position: (D, 3) float64, x, y = ground-plane centre of the cluster,
+    z = its top height. size: (D, 3) length, width, height. n_points: (D,) int64.
+    confidence: (D,) float64 in [0, 1]. Arrays are converted to these dtypes and checked.
+    """
+
+    stamp_ns: int
+    position: np.ndarray
+    size: np.ndarray
+    n_points: np.ndarray
+    confidence: np.ndarray
+
+    def __post_init__(self):
+        conf = np.asarray(self.confidence)
+        d = conf.shape[0] if conf.ndim == 1 else -1
+        for name, dtype, tail in (("confidence", np.float64, ()), ("n_points", np.int64, ()),
+                                  ("position", np.float64, (3,)), ("size", np.float64, (3,))):
+            a = np.asarray(getattr(self, name), dtype)
+            a = a.reshape(0, *tail) if a.size == 0 == d else a  # np.zeros(0) is a fine empty frame
+            if a.shape != (d, *tail) or not np.all(np.isfinite(a)):
+                raise ValueError(f"Detections.{name}: expected finite values of shape (D, {', '.join(map(str, tail))})"
+                                 .replace(", )", ")") + f" with D = len(confidence), got {a.shape}")
+            object.__setattr__(self, name, a)
+        if np.any((self.confidence < 0) | (self.confidence > 1)):
+            raise ValueError("Detections.confidence: values must lie in [0, 1]")
+        object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
+
+    @classmethod
+    def empty(cls, stamp_ns: int) -> Detections:
+        """A frame with no detections."""
+        return cls(stamp_ns, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0))
+
+    def __len__(self) -> int:
+        return self.position.shape[0]
+
+
+@dataclass(frozen=True, eq=False)
+class TrackState:
+    """One track in one frame: filtered (3,) position x, y, height; (2,) velocity vx, vy (m/s);
+    smoothed (3,) size; the last matched detection's n_points and confidence; life-cycle state
+    ("tentative" | "confirmed" | "lost"); frames since birth (birth frame = 1); frames matched;
+    seconds since the last matched detection (0 when matched this frame). track_id is 1-based and
+    never reused."""
+
+    track_id: int
+    position: np.ndarray
+    velocity: np.ndarray
+    size: np.ndarray
+    n_points: int
+    confidence: float
+    state: str
+    age_frames: int
+    hits: int
+    time_since_update_s: float
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker settings; see configs/pipeline/tracker.yaml for what each one means."""
+
+    high_thresh: float = 0.5
+    low_thresh: float = 0.1
+    chi2_gate: float = 11.83
+    gate_m: float = 2.5
+    lost_gate_growth_mps: float = 4.0
+    lost_gate_max_m: float = 10.0
+    min_hits: int = 3
+    confirm_window: int = 4
+    max_lost_s: float = 2.0
+    accel_sigma_mps2: float = 5.0
+    meas_sigma_m: float = 0.12
+    meas_ref_points: float = 20.0
+    init_velocity_sigma_mps: float = 5.0
+    height_sigma_m: float = 0.1
+    height_rate_sigma: float = 1.0
+    size_smoothing: float = 0.3
+    oc_reupdate: bool = True
+    report_lost_s: float = 0.0
+
+    def __post_init__(self):
+        for key, ok, what in (
+            ("high_thresh", 0 <= self.high_thresh <= 1, "must lie in [0, 1]"),
+            ("low_thresh", 0 <= self.low_thresh <= self.high_thresh, "must lie in [0, high_thresh]"),
+            ("chi2_gate", self.chi2_gate > 0, "must be positive"),
+            ("gate_m", self.gate_m > 0, "must be positive"),
+            ("lost_gate_growth_mps", self.lost_gate_growth_mps >= 0, "must be >= 0"),
+            ("lost_gate_max_m", self.lost_gate_max_m >= self.gate_m, "must be >= gate_m"),
+            ("min_hits", self.min_hits >= 1, "must be >= 1"),
+            ("confirm_window", self.confirm_window >= self.min_hits, "must be >= min_hits"),
+            ("max_lost_s", self.max_lost_s >= 0, "must be >= 0"),
+            ("accel_sigma_mps2", self.accel_sigma_mps2 > 0, "must be positive"),
+            ("meas_sigma_m", self.meas_sigma_m > 0, "must be positive"),
+            ("meas_ref_points", self.meas_ref_points >= 1, "must be >= 1"),
+            ("init_velocity_sigma_mps", self.init_velocity_sigma_mps > 0, "must be positive"),
+            ("height_sigma_m", self.height_sigma_m > 0, "must be positive"),
+            ("height_rate_sigma", self.height_rate_sigma >= 0, "must be >= 0"),
+            ("size_smoothing", 0 < self.size_smoothing <= 1, "must lie in (0, 1]"),
+            ("report_lost_s", self.report_lost_s >= 0, "must be >= 0"),
+        ):
+            if not ok:
+                raise ValueError(f"tracker.{key}: {what}, got {getattr(self, key)!r}")
+
+    @classmethod
+    def from_dict(cls, d: dict, source: str) -> TrackerConfig:
+        """Build from the `tracker` section of a config file; `source` names the file in errors.
+
+        Unknown keys, wrong types (an int is accepted for a float, a bool for nothing else) and
+        out-of-range values raise ValueError("{source}: tracker.{key}: ...").
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: tracker: expected a mapping, got {type(d).__name__}")
+        types = {f.name: f.type for f in dataclasses.fields(cls)}
+        for key, value in d.items():
+            if key not in types:
+                raise ValueError(f"{source}: tracker.{key}: unknown key (known: {', '.join(types)})")
+            want = types[key]
+            ok = (isinstance(value, bool) if want == "bool" else
+                  isinstance(value, int) and not isinstance(value, bool) if want == "int" else
+                  isinstance(value, (int, float)) and not isinstance(value, bool))
+            if not ok:
+                raise ValueError(f"{source}: tracker.{key}: expected {want}, got {type(value).__name__} {value!r}")
+        try:
+            return cls(**{k: (float(v) if types[k] == "float" else v) for k, v in d.items()})
+        except ValueError as e:
+            raise ValueError(f"{source}: {e}") from None
+
+
+@dataclass(eq=False)
+class _Track:
+    track_id: int
+    kf: KalmanFilter            # ground plane [x, y, vx, vy]
+    hkf: KalmanFilter           # height
+    size: np.ndarray            # (3,)
+    n_points: int
+    confidence: float
+    obs_stamp: int              # time of the last matched detection
+    obs_xy: np.ndarray          # (2,) that detection's position
+    obs_x: np.ndarray           # (4, 1), (4, 4): the filter right after it, for the re-update
+    obs_p: np.ndarray
+    state: str = TENTATIVE
+    age: int = 1
+    hits: int = 1
+    missed: list[int] = field(default_factory=list)  # stamps of the frames coasted since
+
+
+class Tracker:
+    """Ground-plane multi-player tracker; feed frames in time order to `update`."""
+
+    def __init__(self, config: TrackerConfig | None = None):
+        self.config = config or TrackerConfig()
+        self._tracks: list[_Track] = []  # in id order, which keeps every pass deterministic
+        self._next_id = 1
+        self._stamp: int | None = None
+
+    def update(self, det: Detections) -> list[TrackState]:
+        """Advance to det.stamp_ns (after the previous frame), associate, run the life cycle.
+
+        Returns, in id order, the confirmed tracks matched in this frame plus the lost tracks that
+        have gone at most report_lost_s without a detection (state "lost", predicted position).
+        """
+        cfg = self.config
+        self._advance(det.stamp_ns)
+        r2 = kalman.measurement_var(det.n_points, cfg.meas_sigma_m, cfg.meas_ref_points)
+        high = np.flatnonzero(det.confidence >= cfg.high_thresh)
+        low = np.flatnonzero((det.confidence >= cfg.low_thresh) & (det.confidence < cfg.high_thresh))
+        active, lost, tentative = ([t for t in self._tracks if t.state == s] for s in (CONFIRMED, LOST, TENTATIVE))
+        # ByteTrack's passes in priority order: a lost or tentative track only gets a detection no
+        # active track explains, and low-confidence detections (often clutter) only extend active tracks.
+        m_active, active, high = _match(active, det, r2, high, cfg)
+        m_lost, lost, high = _match(lost, det, r2, high, cfg)
+        m_low, active, _ = _match(active, det, r2, low, cfg)
+        m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
+        for trk, j in m_active + m_lost + m_low + m_tent:
+            _correct(trk, det, j, r2[j], cfg)
+        for trk in active + lost + tentative:
+            trk.missed.append(det.stamp_ns)
+            trk.state = LOST if trk.state == CONFIRMED else trk.state
+        self._tracks = [t for t in self._tracks if _alive(t, det.stamp_ns, cfg)]
+        self._tracks += [self._birth(det, j, r2[j]) for j in high]
+        return [_state(t, det.stamp_ns) for t in self._tracks if _reported(t, det.stamp_ns, cfg)]
+
+    def predict(self, stamp_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Where the confirmed and lost tracks will be at stamp_ns (not before the last frame),
+        without changing the tracker: (K,) int64 ids, (K, 2) x, y, (K, 2, 2) their covariances."""
+        tracks = [t for t in self._tracks if t.state != TENTATIVE]
+        if not tracks:
+            return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2, 2))
+        dt = (int(stamp_ns) - self._stamp) * 1e-9
+        if dt < 0:
+            raise ValueError(f"predict: stamp_ns {stamp_ns} is before the last frame {self._stamp}")
+        x, p = kalman.predicted(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
+                                dt, self.config.accel_sigma_mps2)
+        return np.array([t.track_id for t in tracks], np.int64), x[:, :2], p[:, :2, :2]
+
+    def _advance(self, stamp_ns: int) -> None:
+        """Predict every track to stamp_ns (variable dt) and age it by one frame."""
+        if self._stamp is not None and stamp_ns <= self._stamp:
+            raise ValueError(f"update: stamp_ns {stamp_ns} is not after the previous frame {self._stamp}")
+        if self._tracks:
+            dt = (stamp_ns - self._stamp) * 1e-9
+            f, q = kalman.transition(dt), kalman.process_noise(dt, self.config.accel_sigma_mps2)
+            for trk in self._tracks:
+                kalman.predict_ground(trk.kf, f, q)
+                kalman.predict_height(trk.hkf, dt, self.config.height_rate_sigma)
+                trk.age += 1
+        self._stamp = stamp_ns
+
+    def _birth(self, det: Detections, j: int, r2: float) -> _Track:
+        """A tentative track on detection j, confirmed at once when min_hits is 1."""
+        cfg = self.config
+        kf = kalman.new_ground_filter(det.position[j, :2], r2, cfg.init_velocity_sigma_mps)
+        trk = _Track(self._next_id, kf, kalman.new_height_filter(det.position[j, 2], cfg.height_sigma_m),
+                     det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), det.stamp_ns,
+                     det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
+                     state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE)
+        self._next_id += 1
+        return trk
+
+
+def gated_cost(mean: np.ndarray, cov: np.ndarray, gate_m: np.ndarray, z: np.ndarray, r2: np.ndarray,
+               chi2_gate: float) -> np.ndarray:
+    """(T, D) association costs of detections to predicted tracks, inf outside the gates.
+
+    mean: (T, 2) predicted x, y; cov: (T, 2, 2) their covariances; gate_m: (T,) hard distance gates;
+    z: (D, 2) detected x, y; r2: (D,) their per-axis variances. With the innovation covariance
+    S = cov + r2 * I and d the innovation, a pair passes when d^T S^-1 d <= chi2_gate and
+    |d| <= gate_m. The cost is the Gaussian negative log-likelihood d^T S^-1 d + ln det S: the
+    Mahalanobis distance alone would let a long-lost track, whose S is wide, take the detection
+    of a nearby well-tracked player.
+    """
+    dx = z[None, :, 0] - mean[:, None, 0]
+    dy = z[None, :, 1] - mean[:, None, 1]
+    a = cov[:, None, 0, 0] + r2[None, :]
+    b = cov[:, None, 0, 1]
+    c = cov[:, None, 1, 1] + r2[None, :]
+    det = a * c - b * b
+    m2 = (c * dx * dx - 2 * b * dx * dy + a * dy * dy) / det
+    ok = (m2 <= chi2_gate) & (dx * dx + dy * dy <= gate_m[:, None] ** 2)
+    return np.where(ok, m2 + np.log(det), np.inf)
+
+
+def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum-cost matching of a (T, D) cost with inf = forbidden: (P,) rows, (P,) cols.
+
+    Forbidden pairs get a cost above any difference of sums of allowed ones, so the assignment
+    first maximises the number of allowed pairs, then drops the forbidden pairs it had to make.
+    """
+    allowed = np.isfinite(cost)
+    if not allowed.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    big = 2.0 * (np.abs(cost[allowed]).max() + 1.0) * (min(cost.shape) + 1)
+    rows, cols = linear_sum_assignment(np.where(allowed, cost, big))
+    keep = allowed[rows, cols]
+    return rows[keep], cols[keep]
+
+
+def _match(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig
+           ) -> tuple[list[tuple[_Track, int]], list[_Track], np.ndarray]:
+    """Assign detections det[idx] to tracks: (pairs (track, detection index), unmatched tracks,
+    unmatched detection indices)."""
+    if not tracks or idx.size == 0:
+        return [], tracks, idx
+    mean = np.array([t.kf.x[:2, 0] for t in tracks])
+    cov = np.array([t.kf.P[:2, :2] for t in tracks])
+    # The hard gate widens with the time a track has coasted: a hidden player may have turned.
+    coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
+    gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
+    rows, cols = assign(gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate))
+    matched = set(rows.tolist())
+    return ([(tracks[r], int(idx[c])) for r, c in zip(rows, cols)],
+            [t for i, t in enumerate(tracks) if i not in matched], np.delete(idx, cols))
+
+
+def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig) -> None:
+    """Update trk with detection j (its position variance r2) and run its life cycle forward."""
+    z = det.position[j, :2]
+    if trk.missed and cfg.oc_reupdate:
+        _reupdate(trk, z, det.stamp_ns, r2, cfg)
+    kalman.update_ground(trk.kf, z, r2)
+    kalman.update_height(trk.hkf, det.position[j, 2])
+    trk.size = trk.size + cfg.size_smoothing * (det.size[j] - trk.size)
+    trk.n_points, trk.confidence = int(det.n_points[j]), float(det.confidence[j])
+    trk.hits += 1
+    trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = det.stamp_ns, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
+    trk.missed = []
+    if trk.state == LOST or trk.hits >= cfg.min_hits:
+        trk.state = CONFIRMED
+
+
+def _reupdate(trk: _Track, z: np.ndarray, stamp_ns: int, r2: float, cfg: TrackerConfig) -> None:
+    """OC-SORT: rewind the ground filter to the last observation and run it along the straight
+    line from there to z, one virtual observation (variance r2) per coasted frame, then predict to
+    stamp_ns, ready for the real update.
+
+    After a long coast the covariance has grown so that one real update turns the whole position
+    jump into velocity and overshoots a turn; the virtual path spreads it over the gap.
+    """
+    trk.kf.x, trk.kf.P = trk.obs_x.copy(), trk.obs_p.copy()
+    t_prev, span = trk.obs_stamp, stamp_ns - trk.obs_stamp
+    for t in trk.missed + [stamp_ns]:
+        dt = (t - t_prev) * 1e-9
+        kalman.predict_ground(trk.kf, kalman.transition(dt), kalman.process_noise(dt, cfg.accel_sigma_mps2))
+        if t != stamp_ns:
+            kalman.update_ground(trk.kf, trk.obs_xy + (z - trk.obs_xy) * ((t - trk.obs_stamp) / span), r2)
+        t_prev = t
+
+
+def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
+    """Keep a track matched this frame, a tentative one that can still reach min_hits within its
+    first confirm_window frames, a lost one that has gone at most max_lost_s without a detection
+    (it can still be re-found in the next frame)."""
+    if trk.obs_stamp == stamp_ns:
+        return True
+    if trk.state == TENTATIVE:
+        return trk.hits + cfg.confirm_window - trk.age >= cfg.min_hits
+    return (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.max_lost_s
+
+
+def _reported(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
+    if trk.state == CONFIRMED:
+        return trk.obs_stamp == stamp_ns
+    return trk.state == LOST and (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.report_lost_s
+
+
+def _state(trk: _Track, stamp_ns: int) -> TrackState:
+    x = trk.kf.x[:, 0]
+    return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
+                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, (stamp_ns - trk.obs_stamp) * 1e-9)
