@@ -1,0 +1,292 @@
+"""Export writers: tracks.csv / MOT round trips, session.rrd and result.mcap read back with the
+stock readers, nothing left behind on an exception, flat memory over a long run."""
+
+import contextlib
+import os
+import resource
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from sportcap.export import FrameResult, MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
+
+rr = pytest.importorskip("rerun")
+pytest.importorskip("foxglove")
+from mcap.reader import make_reader  # noqa: E402
+
+from sportcap.export.foxglove_mcap import FoxgloveWriter  # noqa: E402
+from sportcap.export.rerun_log import RerunWriter  # noqa: E402
+
+T0_NS = 1_700_000_000_123_456_789  # epoch stamps: a float64 would lose the last digits
+PERIOD_NS = 100_000_000
+SENSORS = {
+    "lidar_a": (np.array([-5.0, -5.0, 8.0]), np.eye(3)),
+    "lidar_b": (np.array([110.0, 73.0, 8.0]), np.array([[-1.0, 0, 0], [0, -1, 0], [0, 0, 1]])),
+}
+OUTLINE = np.array([[0, 0], [105, 0], [105, 68], [0, 68], [0, 0]], dtype=np.float32)
+
+
+def synthetic(n_frames, n_tracks=10, n_points=2000, skeleton_every=2, id_period=None, seed=0):
+    """FrameResults of n_tracks players running in circles, each with its share of n_points
+    moving points (a tenth unassigned); skeletons every skeleton_every-th frame (0: never);
+    id_period: frames after which every track gets a new id (to exercise per-id state)."""
+    rng = np.random.default_rng(seed)
+    centre = rng.uniform([10, 10], [95, 58], (n_tracks, 2))
+    phase = rng.uniform(0, 2 * np.pi, n_tracks)
+    height = rng.uniform(1.6, 2.0, n_tracks)
+    rest = rng.normal(0, 0.3, (24, 3)) + [0, 0, 1.0]
+    for f in range(n_frames):
+        a = phase + 0.05 * f
+        xy = centre + 5 * np.column_stack([np.cos(a), np.sin(a)])
+        vel = 5 * 0.05 / 0.1 * np.column_stack([-np.sin(a), np.cos(a)])
+        base = 1 + (f // id_period) * n_tracks if id_period else 1
+        ids = np.arange(base, base + n_tracks, dtype=np.int64)
+        owner = rng.integers(0, n_tracks, n_points)
+        pts = np.column_stack([xy[owner] + rng.normal(0, 0.25, (n_points, 2)),
+                               rng.uniform(0, height[owner])]).astype(np.float32)
+        point_track = ids[owner].astype(np.int32)
+        point_track[: n_points // 10] = -1
+        skel = None
+        if skeleton_every and f % skeleton_every == 0:
+            skel = rest[None] + np.column_stack([xy, np.zeros(n_tracks)])[:, None, :]
+        yield FrameResult(
+            frame=f, stamp_ns=T0_NS + f * PERIOD_NS, moving_points=pts, point_track=point_track,
+            track_ids=ids, position=np.column_stack([xy, height]), velocity=vel,
+            size=np.column_stack([np.full(n_tracks, 0.6), np.full(n_tracks, 0.5), height]),
+            n_points=np.bincount(owner, minlength=n_tracks), confidence=rng.uniform(0.5, 1, n_tracks),
+            skeletons=skel,
+        )
+
+
+@pytest.fixture(scope="module")
+def frames():
+    return list(synthetic(50))
+
+
+@pytest.fixture(scope="module")
+def outputs(frames, tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    background = np.random.default_rng(1).uniform([0, 0, 0], [105, 68, 0.1], (5000, 3))
+    writers = [TracksCsvWriter(out / "tracks.csv"), MotWriter(out / "tracks.mot.txt"),
+               RerunWriter(out / "session.rrd", background, OUTLINE),
+               FoxgloveWriter(out / "result.mcap", SENSORS)]
+    for r in frames:
+        for w in writers:
+            w.write(r)
+    for w in writers:
+        w.close()
+    return out
+
+
+def test_tracks_csv_round_trip(frames, outputs):
+    cols = read_tracks_csv(outputs / "tracks.csv")
+    assert list(cols) == ["frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy",
+                          "length", "width", "height", "n_points", "confidence"]
+    np.testing.assert_array_equal(cols["frame"], np.repeat([r.frame for r in frames], 10))
+    np.testing.assert_array_equal(cols["timestamp_ns"], np.repeat([r.stamp_ns for r in frames], 10))
+    np.testing.assert_array_equal(cols["track_id"], np.concatenate([r.track_ids for r in frames]))
+    np.testing.assert_array_equal(cols["n_points"], np.concatenate([r.n_points for r in frames]))
+    for names, field in ((("x", "y", "z"), "position"), (("vx", "vy"), "velocity"),
+                         (("length", "width", "height"), "size")):
+        got = np.column_stack([cols[n] for n in names])
+        np.testing.assert_allclose(got, np.concatenate([getattr(r, field) for r in frames]), rtol=0, atol=5.1e-5)
+    np.testing.assert_allclose(cols["confidence"], np.concatenate([r.confidence for r in frames]), atol=5.1e-5)
+
+    from sportcap.evaluate.tracks_io import read
+
+    ts = read(outputs / "tracks.csv")
+    np.testing.assert_array_equal(ts.timestamps_ns, [r.stamp_ns for r in frames])
+
+
+def test_mot_one_based(frames, outputs):
+    cols = read_mot(outputs / "tracks.mot.txt")
+    np.testing.assert_array_equal(cols["frame"], np.repeat([r.frame + 1 for r in frames], 10))
+    np.testing.assert_array_equal(cols["id"], np.concatenate([r.track_ids for r in frames]))
+    assert np.all(np.column_stack([cols[c] for c in ("bb_left", "bb_top", "bb_width", "bb_height")]) == -1)
+    got = np.column_stack([cols["x"], cols["y"], cols["z"]])
+    np.testing.assert_allclose(got, np.concatenate([r.position for r in frames]), atol=5.1e-5)
+
+    from sportcap.evaluate.tracks_io import read
+
+    assert read(outputs / "tracks.mot.txt", kind="points").num_frames == len(frames)
+
+
+def test_rrd_reads_back(frames, outputs):
+    reader = rr.chunk.RrdReader(outputs / "session.rrd")
+    (recording,) = reader.recordings()
+    assert recording.application_id == "sportcap"
+    assert reader.blueprints(), "the layout was not saved"
+    rows: dict[tuple[str, bool], int] = {}  # (entity, static) -> rows
+    columns: dict[str, set] = {}
+    timelines = set()
+    for chunk in reader.store().stream():
+        key = (chunk.entity_path, chunk.is_static)
+        rows[key] = rows.get(key, 0) + chunk.num_rows
+        columns.setdefault(chunk.entity_path, set()).update(chunk.to_record_batch().schema.names)
+        timelines.update(chunk.timeline_names)
+    n = len(frames)
+    for path in ("/venue/background", "/venue/outline", "/players", "/stats/num_tracks"):
+        assert rows.get((path, True)) == 1, path  # once
+    for path in ("/moving_points", "/tracks/boxes", "/tracks/trails", "/stats/num_tracks"):
+        assert rows.get((path, False)) == n, path
+    assert "AnnotationContext:context" in columns["/players"]
+    assert {"Boxes3D:centers", "Boxes3D:labels", "Boxes3D:colors"} <= columns["/tracks/boxes"]
+    for tid in frames[0].track_ids.tolist():
+        path = f"/players/{tid}/skeleton"
+        assert rows.get((path, False)) == n, tid  # a pose, then a clear, in turn
+        assert rows.get((path, True)) == 1 and "Points3D:keypoint_ids" in columns[path]
+    assert {"frame", "time"} <= timelines and "log_time" not in timelines
+
+    cli = shutil.which("rerun")
+    if cli:
+        done = subprocess.run([cli, "rrd", "verify", str(outputs / "session.rrd")], check=False, capture_output=True,
+                              text=True, timeout=60)
+        assert done.returncode == 0, done.stderr
+
+
+def test_mcap_reads_back(frames, outputs):
+    with open(outputs / "result.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        topics = {c.topic: (summary.schemas[c.schema_id].name, summary.statistics.channel_message_counts[cid])
+                  for cid, c in summary.channels.items()}
+        assert topics == {"/moving_points": ("foxglove.PointCloud", len(frames)),
+                          "/tracks": ("foxglove.SceneUpdate", len(frames)),
+                          "/tf": ("foxglove.FrameTransform", len(SENSORS))}
+        messages = list(reader.iter_messages())
+    assert [m.log_time for _, c, m in messages if c.topic == "/tracks"] == [r.stamp_ns for r in frames]
+    assert {m.log_time for _, c, m in messages if c.topic == "/tf"} == {frames[0].stamp_ns}
+
+    pytest.importorskip("foxglove_schemas_protobuf")  # the protobuf classes, to decode
+    from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    clouds = [m.data for _, c, m in messages if c.topic == "/moving_points"]
+    scenes = [m.data for _, c, m in messages if c.topic == "/tracks"]
+    cloud = PointCloud.FromString(clouds[3])
+    assert cloud.frame_id == "venue" and [fl.name for fl in cloud.fields] == ["x", "y", "z", "track_id"]
+    packed = np.frombuffer(cloud.data, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<i4")])
+    np.testing.assert_array_equal(packed["x"], frames[3].moving_points[:, 0])
+    np.testing.assert_array_equal(packed["t"], frames[3].point_track)
+    for i in (0, 1):
+        scene = SceneUpdate.FromString(scenes[i])
+        assert [e.id for e in scene.entities] == [str(t) for t in frames[i].track_ids]
+        e = scene.entities[0]
+        assert e.texts[0].text == f"#{frames[i].track_ids[0]}" and len(e.cubes) == 1
+        assert e.cubes[0].pose.position.z == pytest.approx(frames[i].size[0, 2] / 2)
+        assert 0 < e.lifetime.nanos <= 500_000_000
+        assert len(e.lines) == (1 if frames[i].skeletons is not None else 0)
+    assert len(SceneUpdate.FromString(scenes[0]).entities[0].lines[0].indices) == 46
+
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+    tf = {t.child_frame_id: t for t in (FrameTransform.FromString(m.data) for _, c, m in messages if c.topic == "/tf")}
+    assert {t.parent_frame_id for t in tf.values()} == {"venue"} and set(tf) == set(SENSORS)
+    b = tf["lidar_b"]
+    assert (b.translation.x, b.translation.y, b.translation.z) == (110.0, 73.0, 8.0)
+    assert abs(b.rotation.z) == pytest.approx(1.0)  # half a turn about z
+
+
+@pytest.mark.parametrize("make", [
+    lambda p: TracksCsvWriter(p / "tracks.csv"), lambda p: MotWriter(p / "mot.txt"),
+    lambda p: RerunWriter(p / "session.rrd", None, OUTLINE), lambda p: FoxgloveWriter(p / "result.mcap", SENSORS),
+], ids=["csv", "mot", "rrd", "mcap"])
+def test_exception_leaves_no_file(make, tmp_path):
+    with pytest.raises(RuntimeError), make(tmp_path) as w:
+        for r in synthetic(3, n_points=100):
+            w.write(r)
+        raise RuntimeError("pipeline failed")
+    assert os.listdir(tmp_path) == []
+    with pytest.raises(ValueError):
+        w.write(next(synthetic(1)))  # closed
+
+
+def test_failure_keeps_previous_file(tmp_path):
+    target = tmp_path / "tracks.csv"
+    target.write_text("previous run\n")
+    with pytest.raises(RuntimeError), TracksCsvWriter(target) as w:
+        w.write(next(synthetic(1)))
+        raise RuntimeError
+    assert target.read_text() == "previous run\n" and os.listdir(tmp_path) == ["tracks.csv"]
+
+
+def test_bad_input():
+    r = next(synthetic(1, n_tracks=3, n_points=10))
+    with pytest.raises(ValueError, match="velocity"):
+        FrameResult(r.frame, r.stamp_ns, r.moving_points, r.point_track, r.track_ids, r.position,
+                    r.velocity[:2], r.size, r.n_points, r.confidence)
+    with pytest.raises(ValueError, match="skeletons"):
+        FrameResult(r.frame, r.stamp_ns, r.moving_points, r.point_track, r.track_ids, r.position,
+                    r.velocity, r.size, r.n_points, r.confidence, np.zeros((3, 17, 3)))
+    empty = FrameResult(0, 0, np.zeros((0, 3), np.float32), np.zeros(0, np.int32), np.zeros(0, np.int64),
+                        np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    assert len(empty.track_ids) == 0
+
+
+def test_frames_must_go_forward(tmp_path):
+    a, b = synthetic(2, n_points=10)
+    with TracksCsvWriter(tmp_path / "tracks.csv") as w:
+        w.write(b)
+        with pytest.raises(ValueError, match="does not follow"):
+            w.write(a)
+    assert len(read_tracks_csv(tmp_path / "tracks.csv")["frame"]) == 10
+
+
+def test_empty_frames_and_no_frames(tmp_path):
+    empty = FrameResult(0, T0_NS, np.zeros((0, 3), np.float32), np.zeros(0, np.int32), np.zeros(0, np.int64),
+                        np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    with TracksCsvWriter(tmp_path / "t.csv") as c, RerunWriter(tmp_path / "s.rrd") as r, \
+            FoxgloveWriter(tmp_path / "r.mcap", SENSORS) as m:
+        for w in (c, r, m):
+            w.write(empty)
+    assert len(read_tracks_csv(tmp_path / "t.csv")["frame"]) == 0
+    with FoxgloveWriter(tmp_path / "none.mcap", SENSORS):
+        pass
+    with open(tmp_path / "none.mcap", "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {c.topic: summary.statistics.channel_message_counts.get(cid, 0) for cid, c in summary.channels.items()}
+    assert counts == {"/tf": 2}  # the poses, even without frames (foxglove adds a channel with its first message)
+
+
+def test_track_colors_stable():
+    ids = np.arange(1, 41)
+    c = track_colors(ids)
+    assert c.shape == (40, 3) and c.dtype == np.uint8
+    np.testing.assert_array_equal(c, track_colors(ids))
+    assert len({tuple(x) for x in c[:10].tolist()}) == 10  # consecutive ids look different
+    np.testing.assert_array_equal(track_colors([-1])[0], (150, 150, 150))
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize()
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="RSS from /proc")
+def test_memory_flat_over_long_run(tmp_path):
+    # Keeping every frame in any one writer would add about 55 MB over the measured 1,700 frames.
+    writers = [TracksCsvWriter(tmp_path / "t.csv"), MotWriter(tmp_path / "m.txt"),
+               RerunWriter(tmp_path / "s.rrd", None, OUTLINE), FoxgloveWriter(tmp_path / "r.mcap", SENSORS)]
+    early, late = [], []
+    with contextlib.ExitStack() as stack:
+        for w in writers:
+            stack.enter_context(w)
+        for r in synthetic(2000, n_points=2000, skeleton_every=10):
+            for w in writers:
+                w.write(r)
+            if 250 <= r.frame < 300 or r.frame >= 1950:
+                (early if r.frame < 300 else late).append(_rss_bytes())
+    # Least memory late against most early: batches in flight in the writers come and go.
+    growth = min(late) - max(early)
+    assert growth < 24 * 2**20, f"RSS grew {growth / 2**20:.0f} MiB"
+
+
+def test_rerun_forgets_gone_tracks(tmp_path):
+    # Per-track state must follow the players on the pitch, not every id of the match.
+    with RerunWriter(tmp_path / "s.rrd", trail_s=2.0) as w:
+        for r in synthetic(300, n_points=50, skeleton_every=1, id_period=5):
+            w.write(r)
+        live = 10 * (2 * 10 // 5 + 1)  # ids seen in the last 2 s (20 frames)
+        assert len(w._trails) <= live and len(w._styled) <= live and len(w._skeletons) == 10
