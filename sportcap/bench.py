@@ -68,3 +68,60 @@ def bench_samples(seconds: float = 20.0, workers=(0, 2)) -> list[dict]:
         print(f"{w:7d} {n:8d} {rate:16.0f}")
         del it, loader
     return rows
+
+
+def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), duration_s: float = 60.0, players: int | None = None) -> list[dict]:
+    """Our detector + tracker against the naive baseline (DBSCAN + frame-to-frame Hungarian) on
+    simulated sessions (seeds the tests never use), both scored against the ground truth.
+
+    Sessions are simulated once into workdir and reused. Both trackers see the same frames and the
+    same foreground points; frames/s counts detection + tracking only.
+    """
+    from pathlib import Path
+
+    from sportcap import evaluate
+    from sportcap.detect import Detector
+    from sportcap.ingest import frames
+    from sportcap.process import PipelineConfig
+    from sportcap.sim.session import SimConfig, simulate
+    from sportcap.sim.venue import load_venue
+    from sportcap.track import Tracker
+    from sportcap.track.baseline import BaselineTracker, dbscan_detections
+
+    torch.set_num_threads(1)
+    rows = []
+    cfg = PipelineConfig.load()
+    for scenario in scenarios:
+        for seed in seeds:
+            n = players or (12 if scenario == "corner" else 25)
+            session = Path(workdir) / f"{scenario}-{n}p-{duration_s:g}s-seed{seed}"
+            if not (session / "gt.npz").exists():
+                print(f"simulating {session.name} ...")
+                simulate(SimConfig(players=n, duration_s=duration_s, seed=seed, scenario=scenario), session, progress=False)
+            detector, ours, base = Detector(load_venue(cfg.venue), cfg.detector), Tracker(cfg.tracker), BaselineTracker()
+            out = {"ours": ([], [], [], 0.0), "baseline": ([], [], [], 0.0)}
+            for k, frame in enumerate(frames(session / "session.mcap")):
+                t0 = time.perf_counter()
+                predicted = ours.predict(frame.stamp_ns)[1] if k else None
+                det = detector.detect(frame, predicted)
+                t1 = time.perf_counter()
+                mine = ours.update(det.detections)
+                t2 = time.perf_counter()
+                theirs = base.update(dbscan_detections(det.moving_points, frame.stamp_ns))
+                t3 = time.perf_counter()
+                for name, tracks, dt in (("ours", mine, t2 - t0), ("baseline", theirs, (t1 - t0) + (t3 - t2))):
+                    ts, ids, pos, total = out[name]
+                    ts.append(frame.stamp_ns)
+                    ids.append(np.array([t.track_id for t in tracks], np.int64))
+                    pos.append(np.array([t.position for t in tracks], np.float64).reshape(-1, 3))
+                    out[name] = (ts, ids, pos, total + dt)
+            gt = evaluate.read(session / "gt.npz")
+            for name, (ts, ids, pos, total) in out.items():
+                pred = evaluate.TrackSet(np.array(ts, np.int64), ids, pos, "points")
+                s = evaluate.summary_json(evaluate.evaluate(gt, pred))
+                rows.append({"scenario": scenario, "seed": seed, "tracker": name, **s, "frames_per_s": len(ts) / total})
+    print(f"{'scenario':8s} {'seed':>5s} {'tracker':9s} {'MOTA':>6s} {'IDF1':>6s} {'HOTA':>6s} {'DetA':>6s} {'AssA':>6s} {'IDs':>5s} {'FP':>6s} {'FN':>6s} {'fps':>6s}")
+    for r in rows:
+        print(f"{r['scenario']:8s} {r['seed']:5d} {r['tracker']:9s} {r['mota']:6.3f} {r['idf1']:6.3f} {r['hota']:6.3f} {r['deta']:6.3f} "
+              f"{r['assa']:6.3f} {r['num_switches']:5d} {r['num_false_positives']:6d} {r['num_misses']:6d} {r['frames_per_s']:6.1f}")
+    return rows

@@ -105,6 +105,15 @@ def _eval(args) -> int:
     return main_eval(args.rest)
 
 
+def _bench_tracking(args) -> int:
+    from sportcap.bench import bench_tracking
+
+    rows = bench_tracking(args.workdir, tuple(args.seeds), tuple(args.scenarios), args.duration, args.players)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
 def _bench_samples(args) -> int:
     from sportcap.bench import bench_samples
 
@@ -232,6 +241,14 @@ def build_parser() -> argparse.ArgumentParser:
     bs = b.add_parser("samples", help="Sparkle training samples per second (in-process and 2 workers)")
     bs.add_argument("--seconds", type=float, default=20.0, help="time per measurement (default 20)")
     bs.set_defaults(func=_bench_samples)
+    bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
+    bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")
+    bt.add_argument("--seeds", type=int, nargs="+", default=[101, 102], help="simulation seeds (default 101 102; the tests use others)")
+    bt.add_argument("--scenarios", nargs="+", default=["open", "corner"], choices=("open", "corner", "basketball"), help="kinds of play")
+    bt.add_argument("--duration", type=float, default=60.0, help="seconds per session (default 60)")
+    bt.add_argument("--players", type=int, default=None, help="people per session (default 25 open play, 12 corner)")
+    bt.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    bt.set_defaults(func=_bench_tracking)
     return p
 
 

@@ -410,3 +410,14 @@ def test_baseline_tracker():
     assert np.allclose(out[0].velocity, [5.0, 0.0]) and out[0].hits == 2
     assert tracker.update(Detections.empty(2 * STEP_NS)) == []
     assert [s.track_id for s in tracker.update(frame(3 * STEP_NS, [[0.5, 0.0]]))] == [4]  # no memory
+
+
+def test_reported_tracks_name_their_detection():
+    """The pipeline colours a cluster's points by the track it fed: `detection` indexes that frame's input."""
+    trk = Tracker(TrackerConfig(min_hits=1))
+    pos = np.array([[0.0, 0.0, 1.8], [5.0, 0.0, 1.7]])
+    for k in range(3):
+        det = Detections(k * 100_000_000, pos[::-1] + [0.3 * k, 0, 0], np.ones((2, 3)), np.array([20, 20]), np.ones(2))
+        out = trk.update(det)
+        for t in out:
+            assert np.linalg.norm(det.position[t.detection, :2] - t.position[:2]) < 0.3

@@ -83,6 +83,7 @@ class TrackState:
     age_frames: int
     hits: int
     time_since_update_s: float
+    detection: int = -1  # index of the detection matched this frame, -1 when coasting
 
 
 @dataclass(frozen=True)
@@ -172,6 +173,7 @@ class _Track:
     age: int = 1
     hits: int = 1
     missed: list[int] = field(default_factory=list)  # stamps of the frames coasted since
+    detection: int = -1  # this frame's matched detection
 
 
 class Tracker:
@@ -205,6 +207,7 @@ class Tracker:
             _correct(trk, det, j, r2[j], cfg)
         for trk in active + lost + tentative:
             trk.missed.append(det.stamp_ns)
+            trk.detection = -1
             trk.state = LOST if trk.state == CONFIRMED else trk.state
         self._tracks = [t for t in self._tracks if _alive(t, det.stamp_ns, cfg)]
         self._tracks += [self._birth(det, j, r2[j]) for j in high]
@@ -243,7 +246,7 @@ class Tracker:
         trk = _Track(self._next_id, kf, kalman.new_height_filter(det.position[j, 2], cfg.height_sigma_m),
                      det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), det.stamp_ns,
                      det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
-                     state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE)
+                     state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j)
         self._next_id += 1
         return trk
 
@@ -314,6 +317,7 @@ def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig
     trk.hits += 1
     trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = det.stamp_ns, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
     trk.missed = []
+    trk.detection = j
     if trk.state == LOST or trk.hits >= cfg.min_hits:
         trk.state = CONFIRMED
 
@@ -356,4 +360,5 @@ def _reported(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
 def _state(trk: _Track, stamp_ns: int) -> TrackState:
     x = trk.kf.x[:, 0]
     return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
-                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, (stamp_ns - trk.obs_stamp) * 1e-9)
+                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, (stamp_ns - trk.obs_stamp) * 1e-9,
+                      trk.detection)
