@@ -1,0 +1,105 @@
+# sportcap process: the default pipeline. Sections: venue (a name in configs/venues or a YAML),
+# detector (sportcap.detect.DetectorConfig), tracker (sportcap.track.TrackerConfig), outputs.
+# Unknown keys and wrong types are errors that name the key. The detector and tracker defaults
+# and what each setting means are documented in configs/pipeline/detector.yaml and tracker.yaml;
+# a section here only needs the keys it changes.
+venue: football
+outputs:
+  rrd: true          # session.rrd for rerun
+  result_mcap: true  # result.mcap for Foxglove
+detector:
+  # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
+  z_min_m: -0.3
+  z_max_m: 2.6
+  # 2. Ground: drop returns at most this high. The background model already drops the grass, so
+  # this is low and costs only the soles of the shoes (a 0.2 m cut would lose ankles and shins).
+  # A crowned or sloped pitch needs more, or a ground model.
+  ground_z_m: 0.08
+  # 3. Background: per sensor, a range image of the farthest surface each beam keeps seeing,
+  # learned from the log (no empty-scene capture). Moving = closer than it by margin_m. A cell with
+  # no return for sky_s gets an infinite background (sky); one whose returns stay closer for
+  # adopt_s takes the closer range (a player standing still that long fades into it).
+  background_margin_m: 0.3
+  background_adopt_s: 20.0
+  background_sky_s: 0.5
+  # Columns of a spinning sensor's range image: 0 = learn from its first sweep (and each ring's
+  # azimuth offset); non-spinning scanners get a grid of background_bin_deg over elevation x azimuth.
+  background_columns: 0
+  background_bin_deg: 0.35
+  # 4. Clustering on a bird's-eye grid: cell size, and dilation that links cells up to 2 x link_m
+  # apart (a far player is a few scan lines 0.2-0.4 m apart).
+  cell_m: 0.1
+  link_m: 0.2
+  # Splitting players in contact by height peaks: a peak is the highest cell within peak_radius_m
+  # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
+  # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
+  # head_radius_m). Only clusters that one sensor sees with split_min_points points are split; each
+  # part keeps part_min_fraction of the points and one below part_max_bottom_m (legs: a part
+  # without is an arm or a shoulder).
+  peak_split: true
+  peak_radius_m: 0.25
+  peak_min_z_m: 0.7
+  peak_min_sep_m: 0.35
+  peak_min_dip_m: 0.15
+  head_radius_m: 0.15
+  split_min_points: 30
+  part_min_fraction: 0.2
+  part_max_bottom_m: 0.5
+  # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
+  # more predictions than height peaks is split by the nearest prediction.
+  predicted_radius_m: 0.3
+  # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
+  # reliable_points or more: a far player's few returns may all be below the chest; the low bound
+  # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
+  # than max_length_m along it (unsynchronised sensors see a runner up to 0.9 m apart in a frame);
+  # long and thin (a crossbar, a net's edge).
+  min_points: 3
+  reliable_points: 10
+  min_top_m: 0.5
+  max_top_m: 2.4
+  max_width_m: 1.4
+  max_length_m: 2.5
+  thin_min_length_m: 1.0
+  thin_max_width_m: 0.15
+  # Confidence = (1 - exp(-points / confidence_points)) x height score x footprint score, in [0, 1].
+  confidence_points: 6.0
+tracker:
+  # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
+  # only extends tracks matched in the previous frame (ByteTrack's second pass); below is ignored.
+  high_thresh: 0.5
+  low_thresh: 0.1
+  # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
+  # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
+  # accelerates hard, cost identities), and a hard distance gate that widens by
+  # lost_gate_growth_mps per second a track has coasted (a hidden player may stop or turn), up to
+  # lost_gate_max_m.
+  chi2_gate: 11.83
+  gate_m: 2.5
+  lost_gate_growth_mps: 4.0
+  lost_gate_max_m: 10.0
+  # Life cycle: a new track is confirmed after min_hits matched frames within its first
+  # confirm_window frames and deleted as soon as that is out of reach (confirm_window = min_hits:
+  # deleted on its first miss). A confirmed track that misses a frame is lost; it coasts and can
+  # be re-found while it has gone no more than max_lost_s without a detection.
+  min_hits: 3
+  confirm_window: 4
+  max_lost_s: 2.0
+  # Motion and measurement model: white acceleration (players accelerate at 4-6 m/s^2; at 4 the
+  # filter lags behind hard accelerations enough to lose some), cluster
+  # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
+  # 1/sqrt(n)), velocity unknown at birth.
+  accel_sigma_mps2: 5.0
+  meas_sigma_m: 0.12
+  meas_ref_points: 20.0
+  init_velocity_sigma_mps: 5.0
+  # Height (top of the cluster): measurement noise and random-walk rate (m per sqrt(s)); jumps.
+  height_sigma_m: 0.1
+  height_rate_sigma: 1.0
+  # Weight of a new detection in the exponentially smoothed size.
+  size_smoothing: 0.3
+  # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last
+  # detection, so it does not keep the velocity it had before the gap.
+  oc_reupdate: true
+  # Also report lost tracks (state "lost", predicted position) for this long without a detection;
+  # 0 reports only tracks matched in the frame.
+  report_lost_s: 0.0
