@@ -162,6 +162,13 @@ def test_two_players_half_a_metre_apart_split_by_head_peaks():
     assert len(find_players(pts, DetectorConfig(peak_split=False)).detections.n_points) == 1
 
 
+def test_raised_arm_is_not_a_second_player():
+    t = RNG.uniform(0, 1, 150)
+    arm = np.column_stack([0.2 + 0.3 * t, RNG.normal(0, 0.03, 150), 1.45 + 0.7 * t])  # hand 2.15 m, 0.5 m out
+    d = find_players(np.concatenate([person(0.0, 0.0), arm]), DetectorConfig()).detections
+    assert len(d.n_points) == 1 and abs(d.position[0, 2] - 2.15) < 0.05
+
+
 def test_tracker_predictions_split_what_geometry_cannot():
     pts = np.concatenate([person(0.0, 0.0), person(0.28, 0.0)])  # heads too close to be two peaks
     cfg = DetectorConfig()

@@ -28,15 +28,17 @@ detector:
   # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
   # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
   # head_radius_m). Only clusters that one sensor sees with split_min_points points are split; each
-  # part keeps part_min_fraction of the points.
+  # part keeps part_min_fraction of the points and one below part_max_bottom_m (legs: a part
+  # without is an arm or a shoulder).
   peak_split: true
   peak_radius_m: 0.25
   peak_min_z_m: 0.7
   peak_min_sep_m: 0.35
   peak_min_dip_m: 0.15
   head_radius_m: 0.15
-  split_min_points: 20
+  split_min_points: 30
   part_min_fraction: 0.2
+  part_max_bottom_m: 0.5
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
   # more predictions than height peaks is split by the nearest prediction.
   predicted_radius_m: 0.3

@@ -174,18 +174,23 @@ def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sen
     return out
 
 
-def voronoi(xy: np.ndarray, seeds: np.ndarray, min_points: int) -> np.ndarray:
-    """Nearest seed (S,) of each (M, 2) point, dropping seeds left with fewer than `min_points`
-    points (smallest first): (M,) int64 index into the seeds that remain, renumbered 0.."""
+def voronoi(xy: np.ndarray, z: np.ndarray, seeds: np.ndarray, min_points: int, max_bottom: float) -> np.ndarray:
+    """Nearest of (S, 2) seeds for each of (M, 2) points at heights (M,), dropping (the smallest
+    first) seeds whose part has fewer than `min_points` points or none below `max_bottom`: a
+    part without legs is an arm or a shoulder, not a player. (M,) int64 index into the seeds
+    that remain, renumbered 0.."""
     alive = np.ones(len(seeds), bool)
     while True:
         idx = np.flatnonzero(alive)
         d = ((xy[:, None, :] - seeds[None, idx]) ** 2).sum(-1)
         near = d.argmin(1)
         count = np.bincount(near, minlength=len(idx))
-        if len(idx) == 1 or count.min() >= min_points:
+        bottom = np.full(len(idx), np.inf)
+        np.minimum.at(bottom, near, z)
+        bad = (count < min_points) | (bottom > max_bottom)
+        if len(idx) == 1 or not bad.any():
             return near
-        alive[idx[count.argmin()]] = False
+        alive[idx[np.flatnonzero(bad)[count[bad].argmin()]]] = False
 
 
 def cluster(
@@ -201,8 +206,9 @@ def cluster(
     peak_min_sep_m: float = 0.35,
     peak_min_dip_m: float = 0.15,
     head_radius_m: float = 0.15,
-    split_min_points: int = 20,
+    split_min_points: int = 30,
     part_min_fraction: float = 0.2,
+    part_max_bottom_m: float = 0.5,
     predicted: np.ndarray | None = None,
     predicted_radius_m: float = 0.3,
 ) -> tuple[np.ndarray, int]:
@@ -212,8 +218,8 @@ def cluster(
     A linked component that a sensor sees with `split_min_points` points and that has two or more
     separated height peaks (see split_seeds) is split among its peaks; one with more (K, 2)
     `predicted` positions (within `predicted_radius_m`) than peaks is split among those, by the
-    nearest. A split part keeps at least `part_min_fraction` of the component's points, or its
-    seed is dropped.
+    nearest. A split part keeps at least `part_min_fraction` of the component's points and one
+    below `part_max_bottom_m`, or its seed is dropped.
     """
     M = len(xy)
     if M == 0:
@@ -242,7 +248,7 @@ def cluster(
         bounds = np.concatenate([[0], np.cumsum(n_comp)])
         for k, s in seeds_xy.items():
             idx = order[bounds[k]:bounds[k + 1]]
-            part = voronoi(xy[idx], s, max(int(np.ceil(part_min_fraction * len(idx))), 1))
+            part = voronoi(xy[idx], z[idx], s, max(int(np.ceil(part_min_fraction * len(idx))), 1), part_max_bottom_m)
             out[idx[part > 0]] = n + part[part > 0] - 1
             n += int(part.max())
     return out.astype(np.int32), int(n)

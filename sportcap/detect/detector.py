@@ -52,8 +52,9 @@ class DetectorConfig:
     peak_min_sep_m: float = 0.35
     peak_min_dip_m: float = 0.15
     head_radius_m: float = 0.15
-    split_min_points: int = 20
+    split_min_points: int = 30
     part_min_fraction: float = 0.2
+    part_max_bottom_m: float = 0.5
     predicted_radius_m: float = 0.3
     min_points: int = 3
     reliable_points: int = 10
@@ -206,7 +207,8 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         points[:, :2].astype(np.float64), points[:, 2], sensor, cell_m=cfg.cell_m, link_m=cfg.link_m,
         peak_split=cfg.peak_split, peak_radius_m=cfg.peak_radius_m, peak_min_z_m=cfg.peak_min_z_m,
         peak_min_sep_m=cfg.peak_min_sep_m, peak_min_dip_m=cfg.peak_min_dip_m, head_radius_m=cfg.head_radius_m,
-        split_min_points=cfg.split_min_points, part_min_fraction=cfg.part_min_fraction, predicted=predicted,
+        split_min_points=cfg.split_min_points, part_min_fraction=cfg.part_min_fraction,
+        part_max_bottom_m=cfg.part_max_bottom_m, predicted=predicted,
         predicted_radius_m=cfg.predicted_radius_m,
     )
     t = _lap(ms, "cluster", t)
