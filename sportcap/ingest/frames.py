@@ -9,8 +9,9 @@ reported, not fatal.
 
 from __future__ import annotations
 
+import itertools
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,44 +86,47 @@ def frames(
     """Frames of a LiDAR MCAP in time order (see the module docstring).
 
     poses: sensor poses (default: the log's /tf or metadata); period_ns: the slot length (default:
-    the first sensor's median sweep interval over its first sweeps).
+    learned from the first sweeps).
     """
     path = os.fspath(path)
     report = on_error or (lambda msg: None)
     if poses is None:
         poses = lidar_mcap.read_poses(path)
-    stream = lidar_mcap.read(path, on_error=report)
+    yield from group(lidar_mcap.read(path, on_error=report), poses, period_ns, lambda m: report(f"{path}: {m}"))
+
+
+def group(
+    sweeps: Iterable[SensorFrame], poses: dict[str, SensorPose], period_ns: int | None = None, report: Callable[[str], None] = lambda m: None
+) -> Iterator[Frame]:
+    """Sweeps in log order to frames: time slots of period_ns (default: the median sweep interval
+    of the first few sweeps per sensor), each with at most one sweep per sensor."""
+    stream = iter(sweeps)
     head: list[SensorFrame] = []
     if period_ns is None:  # look ahead at a few sweeps to learn the rate
         for f in stream:
             head.append(f)
             if len(head) >= 4 * max(1, len(poses)) + 1:
                 break
-        period_ns = _period(head) if head else 100_000_000
+        period_ns = _period(head)
     slots: dict[int, dict[str, Scan]] = {}
     latest: dict[str, int] = {}
     t0 = None
     emitted = -1
     unknown: set[str] = set()
-
-    def sweeps():
-        yield from head
-        yield from stream
-
-    for f in sweeps():
+    for f in itertools.chain(head, stream):
         if f.sensor not in poses:
             if f.sensor not in unknown:
                 unknown.add(f.sensor)
-                report(f"{path}: sensor {f.sensor!r} has no pose (no /tf, metadata or calibration entry); its sweeps are skipped")
+                report(f"sensor {f.sensor!r} has no pose (no /tf, metadata or calibration entry); its sweeps are skipped")
             continue
         t0 = f.stamp_ns if t0 is None else t0
         k = (f.stamp_ns - t0) // period_ns
         if k <= emitted:
-            report(f"{path}: {f.sensor} sweep at {f.stamp_ns} ns arrived after its frame was processed; skipped")
+            report(f"{f.sensor} sweep at {f.stamp_ns} ns arrived after its frame was processed; skipped")
             continue
         slot = slots.setdefault(k, {})
         if f.sensor in slot:
-            report(f"{path}: {f.sensor} has two sweeps in frame {k} (stamps {slot[f.sensor].stamp_ns}, {f.stamp_ns}); kept the first")
+            report(f"{f.sensor} has two sweeps in frame {k} (stamps {slot[f.sensor].stamp_ns}, {f.stamp_ns}); kept the first")
             continue
         slot[f.sensor] = to_venue(f, poses[f.sensor])
         latest[f.sensor] = max(latest.get(f.sensor, k), k)
@@ -143,6 +147,6 @@ def _period(head: list[SensorFrame]) -> int:
     by: dict[str, list[int]] = {}
     for f in head:
         by.setdefault(f.sensor, []).append(f.stamp_ns)
-    diffs = np.concatenate([np.diff(sorted(v)) for v in by.values() if len(v) > 1] or [np.array([100_000_000])])
+    diffs = np.concatenate([np.diff(sorted(v)) for v in by.values() if len(v) > 1] or [np.array([100_000_000])])  # 10 Hz if unknown
     diffs = diffs[diffs > 0]
     return int(np.median(diffs)) if len(diffs) else 100_000_000

@@ -1,0 +1,96 @@
+"""`sportcap process` end to end on a small simulated session, and ingest's handling of bad logs."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
+from sportcap.ingest import group
+from sportcap.sim.session import SimConfig, simulate
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("session")
+    simulate(SimConfig(players=6, duration_s=3.0, seed=21), out, progress=False)
+    return out
+
+
+def _process(log, out, *extra):
+    return subprocess.run([sys.executable, "-m", "sportcap.cli", "process", str(log), "--out", str(out), "--quiet", *extra], capture_output=True, text=True)
+
+
+def test_process_writes_every_output_and_tracks_the_players(session, tmp_path):
+    r = _process(session / "session.mcap", tmp_path)
+    assert r.returncode == 0, r.stderr
+    for name in ("tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert not list(tmp_path.glob(".*"))
+    header = (tmp_path / "tracks.csv").read_text().splitlines()[0].split(",")
+    assert header[:13] == ["frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy", "length", "width", "height", "n_points", "confidence"]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["frames"] == 30 and 5 <= summary["tracks"] <= 9 and not summary["damaged"]
+    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "export"}
+    ev = subprocess.run([sys.executable, "-m", "sportcap.cli", "eval", "--gt", str(session / "gt.npz"), "--pred", str(tmp_path / "tracks.csv"), "--json"], capture_output=True, text=True)
+    scores = json.loads(ev.stdout)
+    assert scores["mota"] > 0.8 and scores["idf1"] > 0.8, scores  # 3 s, including the tracks' confirmation
+
+
+def test_truncated_log_is_processed_up_to_the_damage(session, tmp_path):
+    data = (session / "session.mcap").read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    r = _process(cut, tmp_path / "out")
+    assert r.returncode == 1
+    assert "cut.mcap" in r.stderr and "truncated" in r.stderr
+    rows = (tmp_path / "out" / "tracks.csv").read_text().splitlines()
+    assert len(rows) > 20  # the good part was tracked and written
+
+
+def test_not_a_log_and_bad_config(session, tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_text("hello")
+    r = _process(junk, tmp_path / "o")
+    assert r.returncode == 1 and "junk.mcap" in r.stderr
+    cfg = tmp_path / "p.yaml"
+    cfg.write_text("tracker:\n  min_hitz: 3\n")
+    r = _process(session / "session.mcap", tmp_path / "o2", "--config", str(cfg))
+    assert r.returncode == 1 and "min_hitz" in r.stderr and "p.yaml" in r.stderr
+
+
+def _sweep(sensor, stamp, n=50, nan=0):
+    pts = np.random.default_rng(stamp).normal(0, 1, (n, 3)).astype(np.float32) + np.float32(10)
+    pts[:nan] = np.nan
+    return SensorFrame(sensor, stamp, pts, np.ones(n, np.float32), np.zeros(n, np.uint32), np.zeros(n, np.uint16))
+
+
+def _pose(name):
+    return SensorPose(name, np.zeros(3), np.eye(3))
+
+
+def test_grouping_handles_gaps_duplicates_late_and_empty_sweeps():
+    P = 100_000_000
+    sweeps = [_sweep("a", 0), _sweep("b", 30_000_000), _sweep("a", P), _sweep("b", P + 30_000_000),
+              _sweep("a", P + 5), _sweep("a", 3 * P), _sweep("b", 3 * P + 1, n=0), _sweep("a", 0), _sweep("c", 4 * P)]
+    msgs = []
+    out = list(group(sweeps, {"a": _pose("a"), "b": _pose("b")}, period_ns=P, report=msgs.append))
+    assert [f.index for f in out] == [0, 1, 3]  # frame 2 had no sweep: a gap, not an empty frame
+    assert [len(f.scans) for f in out] == [2, 2, 2]
+    assert out[2].scans[1].points.shape == (0, 3)  # an empty sweep is a valid scan
+    assert any("two sweeps in frame 1" in m for m in msgs)
+    assert any("after its frame was processed" in m for m in msgs)
+    assert any("'c' has no pose" in m for m in msgs)
+
+
+def test_nan_points_are_dropped_and_reported(tmp_path):
+    log = tmp_path / "nan.mcap"
+    with LidarMcapWriter(log, [_pose("a")]) as w:
+        for k in range(5):
+            w.write(_sweep("a", k * 100_000_000, nan=3 if k == 2 else 0))
+    r = _process(log, tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    assert "non-finite" in r.stderr
