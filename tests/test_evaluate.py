@@ -127,7 +127,22 @@ def test_50fps_ground_truth_against_10fps_prediction():
     late = TrackSet(np.append(pred.timestamps_ns, 5 * SEC), [*pred.frame_ids, np.arange(1)],
                     [*pred.positions, np.zeros((1, 3))], "points")
     r = evaluate(gt, late)
-    assert (r["num_frames"], r["num_pred_frames_dropped"], r["mota"], r["hota"]) == (20, 1, 1.0, pytest.approx(1.0))
+    # ... and the ground truth at 1.98 s, on the prediction's 10 Hz grid (2.0 s) before its last
+    # frame, had no prediction frame: scored as 5 misses
+    assert (r["num_frames"], r["num_pred_frames_dropped"], r["num_gt_frames_without_pred"]) == (21, 1, 1)
+    assert r["mota"] == pytest.approx(1 - 5 / 105)
+
+
+def test_frames_the_tracker_left_empty_still_count():
+    """Regression: tracks.csv has no rows for a frame with no tracks (a tracker's warm-up); those
+    ground-truth frames were silently left out, flattering MOTA."""
+    pos = _players(frames=30)
+    ids = np.tile(np.arange(5), (30, 1))
+    gt = _points(ids, pos, fps=10)
+    pred = TrackSet(gt.timestamps_ns[3:], gt.frame_ids[3:], gt.positions[3:], "points")
+    r = evaluate(gt, pred)
+    assert r["num_frames"] == 30 and r["num_misses"] == 15
+    assert r["mota"] == pytest.approx(1 - 15 / 150)
 
 
 def test_kind_mismatch():

@@ -116,10 +116,12 @@ def evaluate(gt: TrackSet, pred: TrackSet, gate_m: float = 1.0, hota_scale_m: fl
     gt_frames, pred_frames = align(gt, pred, tolerance_ns)
     if gt_frames.size == 0:
         raise ValueError("no prediction frame lies within the time tolerance of a ground-truth frame")
+    width = 3 if gt.kind == "points" else 4
+    no_ids, no_pos = np.zeros(0, np.int64), np.zeros((0, width))
     gt_ids = [gt.frame_ids[i] for i in gt_frames]
-    pred_ids = [pred.frame_ids[j] for j in pred_frames]
+    pred_ids = [pred.frame_ids[j] if j >= 0 else no_ids for j in pred_frames]
     dists, sims = zip(*(
-        frame_matrices(gt.positions[i], pred.positions[j], gt.kind, gate_m, hota_scale_m, iou_threshold)
+        frame_matrices(gt.positions[i], pred.positions[j] if j >= 0 else no_pos, gt.kind, gate_m, hota_scale_m, iou_threshold)
         for i, j in zip(gt_frames, pred_frames)
     ))
 
@@ -138,7 +140,8 @@ def evaluate(gt: TrackSet, pred: TrackSet, gate_m: float = 1.0, hota_scale_m: fl
         "num_gt_frames": gt.num_frames,
         "num_pred_frames": pred.num_frames,
         "num_scored_frames": int(gt_frames.size),
-        "num_pred_frames_dropped": int(pred.num_frames - pred_frames.size),
+        "num_pred_frames_dropped": int(pred.num_frames - np.count_nonzero(pred_frames >= 0)),
+        "num_gt_frames_without_pred": int(np.count_nonzero(pred_frames < 0)),
         "num_gt_frames_outside_pred": int(np.sum((gt.timestamps_ns < t_lo) | (gt.timestamps_ns > t_hi))),
         "alphas": hota_mod.ALPHAS.tolist(),
         "hota_alpha": {f: h[f].tolist() for f in (*hota_mod.FIELDS, "HOTA_TP", "HOTA_FN", "HOTA_FP")},

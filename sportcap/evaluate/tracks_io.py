@@ -265,8 +265,8 @@ def align(gt: TrackSet, pred: TrackSet, tolerance_ns: int | None = None) -> tupl
     Returns (gt_frames, pred_frames), (K,) int64 indices, both increasing. The default tolerance is
     half the median prediction frame interval (so 50 fps ground truth against 10 fps predictions
     keeps every fifth ground-truth frame). Prediction frames with no ground truth within tolerance
-    are left out (their count is pred.num_frames - K); ground-truth frames no prediction frame
-    picked are not scored, including those after the prediction's last frame.
+    are left out; ground-truth frames on the prediction's frame grid that no prediction frame
+    picked (the tracker reported nothing then) get pred index -1: scored against no prediction.
     """
     if tolerance_ns is None:
         steps = np.diff(pred.timestamps_ns) if pred.num_frames > 1 else np.diff(gt.timestamps_ns)
@@ -284,4 +284,23 @@ def align(gt: TrackSet, pred: TrackSet, tolerance_ns: int | None = None) -> tupl
     first = np.ones(by_gt.size, bool)
     first[1:] = nearest[by_gt][1:] != nearest[by_gt][:-1]
     pred_frames = np.sort(by_gt[first])
-    return nearest[pred_frames].astype(np.int64), pred_frames.astype(np.int64)
+    gt_frames = nearest[pred_frames]
+    # A frame where the tracker reported nothing has no rows in tracks.csv or MOT text, so it is
+    # missing from the prediction; as in MOTChallenge, those ground-truth frames still count. On
+    # the prediction's time grid from the start of the ground truth to the prediction's last frame
+    # (a tracker's warm-up is its own cost; after its last frame the log may simply have ended),
+    # each ground-truth frame no prediction frame took is scored against nothing (pred index -1).
+    step = int(np.median(np.diff(p))) if p.size > 1 else (int(np.median(np.diff(g))) if g.size > 1 else 0)
+    if step > 0:
+        grid = p[0] + step * np.arange(int(np.floor((g[0] - p[0]) / step)), int(round((p[-1] - p[0]) / step)) + 1)
+        r = np.minimum(np.searchsorted(g, grid), g.size - 1)
+        l = np.maximum(r - 1, 0)
+        near = np.where(np.abs(grid - g[l]) <= np.abs(g[r] - grid), l, r)
+        near = near[np.abs(grid - g[near]) <= tolerance_ns]
+        extra = np.setdiff1d(np.unique(near), gt_frames)
+        if extra.size:
+            gt_frames = np.concatenate([gt_frames, extra])
+            pred_frames = np.concatenate([pred_frames, np.full(extra.size, -1)])
+            order = np.argsort(gt_frames, kind="stable")
+            gt_frames, pred_frames = gt_frames[order], pred_frames[order]
+    return gt_frames.astype(np.int64), pred_frames.astype(np.int64)
