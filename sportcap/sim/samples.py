@@ -176,7 +176,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             on_target = ok & (hits.body == 0)
             # keep what hit the person, plus what landed within 1.2 m of it above the ground cut a
             # detector makes (occluders in contact, clutter): the crops the pipeline will feed
-            r = hits.distance + rng.normal(0, spec.range_noise_m, len(rays))
+            r = np.where(ok, hits.distance, 0.0) + rng.normal(0, spec.range_noise_m, len(rays))  # misses are inf
             p = origin + dirs.astype(np.float64) * r[:, None]
             near = ok & (np.linalg.norm(p[:, :2] - target, axis=1) < 1.2) & (p[:, 2] > 0.1)
             keep = np.flatnonzero(on_target | near)
