@@ -23,3 +23,16 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def read_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict:
+    """All arrays of an .npz, never unpickling; an unreadable file raises `error` naming it."""
+    import zipfile
+
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise error(f"{path}: not a readable {what} ({e})") from None

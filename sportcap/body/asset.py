@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from sportcap.atomic import atomic_path
+from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.skeleton import NUM_JOINTS, PARENTS
 
 FORMAT_VERSION = 1
@@ -128,11 +127,7 @@ def write(path: str | os.PathLike, data: BodyModelData) -> None:
 def read(path: str | os.PathLike = DEFAULT_ASSET) -> BodyModelData:
     """Read a sportcap body asset (never unpickles: allow_pickle=False)."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            f = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise BodyModelError(f"{path}: not a readable body-model .npz ({e})") from None
+    f = read_npz(path, BodyModelError, "body-model .npz")
     missing = [k for k in ("v_template", "shapedirs", "j_regressor", "weights", "faces") if k not in f]
     if missing:
         raise BodyModelError(f"{path}: missing arrays {', '.join(missing)}")

@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from sportcap.atomic import atomic_path
+from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.skeleton import MIRROR, NUM_JOINTS
 
 FORMAT_VERSION = 1
@@ -140,11 +139,7 @@ def write(path: str | os.PathLike, clips: list[MotionClip]) -> None:
 def read(path: str | os.PathLike = DEFAULT_LIBRARY) -> list[MotionClip]:
     """Read a library written by `write` (allow_pickle=False)."""
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            f = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise LibraryError(f"{path}: not a readable motion library ({e})") from None
+    f = read_npz(path, LibraryError, "motion library")
     if int(f.get("format_version", -1)) != FORMAT_VERSION:
         raise LibraryError(f"{path}: not a sportcap motion library of format {FORMAT_VERSION}")
     try:
