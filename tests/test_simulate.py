@@ -170,3 +170,21 @@ def test_every_sweep_is_cast_in_full(session):
         assert t[0] < 2e6 and t[-1] > 97e6  # returns from the start to the end of the 100 ms sweep
     for c in counts.values():
         assert min(c) > 0.95 * max(c)
+
+
+def test_rerun_opens_the_session(session, tmp_path):
+    """`rerun session.mcap` works: rerun's own MCAP importer turns every sensor's points into an entity."""
+    import os
+    import shutil
+
+    rerun = shutil.which("rerun")
+    if rerun is None:
+        pytest.skip("the rerun CLI is not on PATH")
+    out, _ = session
+    env = {**os.environ, "HOME": str(tmp_path)}  # rerun writes its settings on first use
+    rrd = tmp_path / "s.rrd"
+    subprocess.run([rerun, "mcap", "convert", str(out / "session.mcap"), "-o", str(rrd)], env=env, check=True, capture_output=True, timeout=120)
+    stats = subprocess.run([rerun, "rrd", "stats", str(rrd)], env=env, capture_output=True, text=True, check=True, timeout=120)
+    text = stats.stdout + stats.stderr
+    for sensor in ("os1_west", "os1_north", "os1_east", "os1_south"):
+        assert f"/lidar/{sensor}/points" in text
