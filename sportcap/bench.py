@@ -22,7 +22,8 @@ def _median_ms(fn, repeats: int) -> float:
 
 
 def bench_body(threads: int = 1, repeats: int = 20, sizes=(1, 25, 256)) -> list[dict]:
-    """Body forward (float32, no grad) and swing-twist solve times per batch size."""
+    """Body forward (float32, no grad) and swing-twist solve times per batch size, and the solve's
+    mean rotation error on exact joints and anchors of random poses (float32)."""
     torch.set_num_threads(threads)
     model = load_body_model()
     s = model.data.sparkle
@@ -31,7 +32,7 @@ def bench_body(threads: int = 1, repeats: int = 20, sizes=(1, 25, 256)) -> list[
     g = torch.Generator().manual_seed(0)
     rows = []
     print(f"body model: {model.num_vertices} vertices, {threads} thread(s), median of {repeats}")
-    print(f"{'bodies':>7s} {'forward ms':>11s} {'bodies/s':>9s} {'solve ms':>9s}")
+    print(f"{'bodies':>7s} {'forward ms':>11s} {'bodies/s':>9s} {'solve ms':>9s} {'solve err deg':>15s}")
     for B in sizes:
         go, bp = torch.randn(B, 3, generator=g) * 0.3, torch.randn(B, 69, generator=g) * 0.3
         be = torch.randn(B, 10, generator=g)
@@ -40,9 +41,20 @@ def bench_body(threads: int = 1, repeats: int = 20, sizes=(1, 25, 256)) -> list[
             out, rest = model(go, bp, be), model(betas=be)
             a, ra = out.vertices[:, s.anchor_vertices], rest.vertices[:, s.anchor_vertices]
             s_ms = _median_ms(lambda: solve_pose(out.joints, a, rest.joints, ra, layout, aw), repeats)
-        rows.append({"bodies": B, "forward_ms": f_ms, "solve_ms": s_ms})
-        print(f"{B:7d} {f_ms:11.2f} {B / f_ms * 1000:9.0f} {s_ms:9.2f}")
+            go2, bp2, _, _ = solve_pose(out.joints, a, rest.joints, ra, layout, aw)
+        err = _angle_deg(torch.cat([go, bp], 1), torch.cat([go2, bp2], 1))
+        rows.append({"bodies": B, "forward_ms": f_ms, "solve_ms": s_ms, "solve_error_deg": err})
+        print(f"{B:7d} {f_ms:11.2f} {B / f_ms * 1000:9.0f} {s_ms:9.2f} {err:15.4f}")
     return rows
+
+
+def _angle_deg(aa_true: torch.Tensor, aa_est: torch.Tensor) -> float:
+    """Mean geodesic angle (degrees) between two B x 72 axis-angle poses, over joints and bodies."""
+    from sportcap.body.lbs import batch_rodrigues
+
+    R1, R2 = batch_rodrigues(aa_true.reshape(-1, 3).double()), batch_rodrigues(aa_est.reshape(-1, 3).double())
+    cos = (((R1.transpose(1, 2) @ R2).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
+    return float(torch.rad2deg(torch.arccos(cos)).mean())
 
 
 def bench_samples(seconds: float = 20.0, workers=(0, 2)) -> list[dict]:
