@@ -114,16 +114,16 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
             out = {"ours": ([], [], [], 0.0), "baseline": ([], [], [], 0.0)}
             for k, frame in enumerate(frames(session / "session.mcap")):
                 t0 = time.perf_counter()
-                predicted = ours.predict(frame.stamp_ns)[1] if k else None
+                predicted = ours.predict(frame.observed_ns)[1] if k else None
                 det = detector.detect(frame, predicted)
                 t1 = time.perf_counter()
                 mine = ours.update(det.detections)
                 t2 = time.perf_counter()
-                theirs = base.update(dbscan_detections(det.moving_points, frame.stamp_ns))
+                theirs = base.update(dbscan_detections(det.moving_points, frame.observed_ns))
                 t3 = time.perf_counter()
                 for name, tracks, dt in (("ours", mine, t2 - t0), ("baseline", theirs, (t1 - t0) + (t3 - t2))):
                     ts, ids, pos, total = out[name]
-                    ts.append(frame.stamp_ns)
+                    ts.append(frame.observed_ns)
                     ids.append(np.array([t.track_id for t in tracks], np.int64))
                     pos.append(np.array([t.position for t in tracks], np.float64).reshape(-1, 3))
                     out[name] = (ts, ids, pos, total + dt)

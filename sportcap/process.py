@@ -109,12 +109,12 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         t0 = time.perf_counter()
         for frame in frames(log, poses, on_error=warnings.append):
             t1 = time.perf_counter()
-            _, predicted, _ = tracker.predict(frame.stamp_ns) if n else (None, None, None)
+            _, predicted, _ = tracker.predict(frame.observed_ns) if n else (None, None, None)
             det = detector.detect(frame, predicted)
             t2 = time.perf_counter()
             tracks = tracker.update(det.detections)
             t3 = time.perf_counter()
-            result = _result(n, frame.stamp_ns, det, tracks)
+            result = _result(n, frame.observed_ns, det, tracks)
             for w in writers:
                 w.write(result)
             t4 = time.perf_counter()
@@ -125,8 +125,8 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             n += 1
             n_points += frame.num_points
             ids.update(int(i) for i in result.track_ids)
-            first_stamp = frame.stamp_ns if first_stamp is None else first_stamp
-            last_stamp = frame.stamp_ns
+            first_stamp = frame.observed_ns if first_stamp is None else first_stamp
+            last_stamp = frame.observed_ns
             bar.update(1)
             t0 = time.perf_counter()
     bar.close()

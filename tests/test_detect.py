@@ -196,7 +196,7 @@ def test_goal_post_and_crossbar_are_rejected():
 def test_empty_frame():
     det = Detector(load_venue("football"))
     for scans in ((), (spin_scan(0),)):
-        out = det.detect(Frame(0, 0, scans))
+        out = det.detect(Frame(0, 0, scans, 0))
         assert isinstance(out.detections, Detections)
         assert out.detections.position.shape == (0, 3) and out.detections.size.shape == (0, 3)
         assert len(out.detections.n_points) == 0 and len(out.detection_time_ns) == 0

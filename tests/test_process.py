@@ -94,3 +94,18 @@ def test_nan_points_are_dropped_and_reported(tmp_path):
     r = _process(log, tmp_path / "out")
     assert r.returncode == 0, r.stderr
     assert "non-finite" in r.stderr
+
+
+def test_frames_carry_when_they_were_observed():
+    """Positions come from points taken up to a period after the slot start (unsynchronised
+    sweeps); tracks are stamped with the frames' observation times, which must increase."""
+    P = 100_000_000
+    sweeps = []
+    for k in range(4):
+        for s, phase in (("a", 0), ("b", 60_000_000)):
+            f = _sweep(s, k * P + phase)
+            sweeps.append(SensorFrame(f.sensor, f.stamp_ns, f.points, f.intensity, np.linspace(0, P - 1, len(f.points)).astype(np.uint32), f.ring))
+    out = list(group(sweeps, {"a": _pose("a"), "b": _pose("b")}, period_ns=P))
+    obs = np.array([f.observed_ns for f in out])
+    assert np.all(np.diff(obs) > 0)
+    np.testing.assert_allclose(obs - np.array([f.stamp_ns for f in out]), (P / 2 + (60_000_000 + P / 2)) / 2, atol=2e6)

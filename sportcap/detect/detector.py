@@ -268,7 +268,7 @@ class Detector:
             "rejected": found.clusters - D, "detections": D, "ms": ms, "ms_total": float(sum(ms.values())),
         }
         return DetectorOutput(
-            dataclasses.replace(found.detections, stamp_ns=int(frame.stamp_ns)), mp, index, found.point_cluster,
+            dataclasses.replace(found.detections, stamp_ns=int(frame.observed_ns)), mp, index, found.point_cluster,
             t0 + np.rint(mean).astype(np.int64), stats,
         )
 

@@ -43,9 +43,17 @@ class Scan:
 
 @dataclass(frozen=True, eq=False)
 class Frame:
+    """One time slot: each sensor's sweep that started in it.
+
+    observed_ns is when the frame was seen: the mean of its sweeps' middle point times. Sweeps of
+    unsynchronised sensors start up to a period apart and last a period, so a frame's points are
+    on average most of a period later than stamp_ns; positions measured from them belong there.
+    """
+
     index: int  # slot index from the log's first stamp
     stamp_ns: int  # slot start
     scans: tuple[Scan, ...]
+    observed_ns: int
 
     @property
     def num_points(self) -> int:
@@ -112,6 +120,7 @@ def group(
     latest: dict[str, int] = {}
     t0 = None
     emitted = -1
+    last_seen = -1
     unknown: set[str] = set()
     for f in itertools.chain(head, stream):
         if f.sensor not in poses:
@@ -134,13 +143,20 @@ def group(
         ready = max(min(latest.values()) - 1, k - _LAG_SLOTS)
         for j in sorted(s for s in slots if s <= ready):
             emitted = j
-            yield _frame(j, t0, period_ns, slots.pop(j))
+            frame = _frame(j, t0, period_ns, slots.pop(j), last_seen)
+            last_seen = frame.observed_ns
+            yield frame
     for j in sorted(slots):
-        yield _frame(j, t0, period_ns, slots.pop(j))
+        frame = _frame(j, t0, period_ns, slots.pop(j), last_seen)
+        last_seen = frame.observed_ns
+        yield frame
 
 
-def _frame(k: int, t0: int, period_ns: int, scans: dict[str, Scan]) -> Frame:
-    return Frame(int(k), int(t0 + k * period_ns), tuple(scans[s] for s in sorted(scans)))
+def _frame(k: int, t0: int, period_ns: int, scans: dict[str, Scan], after_ns: int) -> Frame:
+    ordered = tuple(scans[s] for s in sorted(scans))
+    mid = [int(s.time_ns[len(s.time_ns) // 2]) if len(s.time_ns) else s.stamp_ns for s in ordered]
+    observed = max(int(np.mean(mid)), after_ns + 1)  # strictly increasing, as trackers need
+    return Frame(int(k), int(t0 + k * period_ns), ordered, observed)
 
 
 def _period(head: list[SensorFrame]) -> int:
