@@ -1,0 +1,1 @@
+"""Sparkle: point-aligned skeleton tracking, skeleton-guided anchors and the SMPL solver."""

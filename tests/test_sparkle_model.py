@@ -1,0 +1,52 @@
+"""Sparkle's network: shapes, gradients, losses, and that it can fit a batch."""
+
+import torch
+
+from sportcap.body.model import load_body_model
+from sportcap.sim.samples import PersonWindows, SampleConfig
+from sportcap.sparkle.model import ModelConfig, Sparkle, losses, parameter_count, total_loss
+
+
+def _batch(n=2, window=3):
+    it = iter(PersonWindows(SampleConfig(seed=5, window=window, max_points=64)))
+    items = [next(it) for _ in range(n)]
+    batch = {k: torch.stack([b[k] for b in items]) for k in items[0]}
+    centre = batch["joints"][:, :1, :1].clone()  # normalise each window about its first pelvis
+    for k in ("points", "joints", "anchors", "transl"):
+        batch[k] = batch[k] - (centre if batch[k].dim() == 4 else centre[:, :, 0])
+    batch["points"] = batch["points"] * batch["mask"][..., None]
+    return batch
+
+
+def test_forward_shapes_and_gradients():
+    torch.manual_seed(0)
+    model = Sparkle(ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32), load_body_model().data)
+    b = _batch()
+    out = model(b["points"], b["mask"])
+    B, T = b["mask"].shape[:2]
+    assert out["joints"].shape == (B, T, 24, 3) and out["anchors"].shape == (B, T, 32, 3)
+    assert out["part_logits"].shape == (B, T, 64, 25) and out["anchor_logits"].shape == (B, T, 64, 33)
+    assert out["rotations"].shape == (B, T, 24, 3, 3) and out["betas"].shape == (B, 10)
+    R = out["rotations"]
+    assert torch.allclose(R.transpose(-1, -2) @ R, torch.eye(3).expand_as(R), atol=1e-4)
+    loss = total_loss(losses(out, b))
+    loss.backward()
+    grads = [p.grad for p in model.parameters() if p.requires_grad]
+    assert all(g is not None and torch.isfinite(g).all() for g in grads)
+    assert parameter_count(model) > 10_000
+
+
+def test_it_fits_one_batch():
+    torch.manual_seed(0)
+    model = Sparkle(ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32), load_body_model().data)
+    b = _batch()
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    first = None
+    for _ in range(60):
+        parts = losses(model(b["points"], b["mask"]), b)
+        loss = total_loss(parts)
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert float(loss.detach()) < 0.3 * first
