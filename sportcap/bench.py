@@ -7,6 +7,7 @@ import time
 import numpy as np
 import torch
 
+from sportcap.body.lbs import rotation_angle_deg
 from sportcap.body.model import load_body_model
 from sportcap.body.swing_twist import SolverLayout, solve_pose
 
@@ -42,19 +43,10 @@ def bench_body(threads: int = 1, repeats: int = 20, sizes=(1, 25, 256)) -> list[
             a, ra = out.vertices[:, s.anchor_vertices], rest.vertices[:, s.anchor_vertices]
             s_ms = _median_ms(lambda: solve_pose(out.joints, a, rest.joints, ra, layout, aw), repeats)
             go2, bp2, _, _ = solve_pose(out.joints, a, rest.joints, ra, layout, aw)
-        err = _angle_deg(torch.cat([go, bp], 1), torch.cat([go2, bp2], 1))
+        err = float(rotation_angle_deg(torch.cat([go, bp], 1).double(), torch.cat([go2, bp2], 1).double()).mean())
         rows.append({"bodies": B, "forward_ms": f_ms, "solve_ms": s_ms, "solve_error_deg": err})
         print(f"{B:7d} {f_ms:11.2f} {B / f_ms * 1000:9.0f} {s_ms:9.2f} {err:15.4f}")
     return rows
-
-
-def _angle_deg(aa_true: torch.Tensor, aa_est: torch.Tensor) -> float:
-    """Mean geodesic angle (degrees) between two B x 72 axis-angle poses, over joints and bodies."""
-    from sportcap.body.lbs import batch_rodrigues
-
-    R1, R2 = batch_rodrigues(aa_true.reshape(-1, 3).double()), batch_rodrigues(aa_est.reshape(-1, 3).double())
-    cos = (((R1.transpose(1, 2) @ R2).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
-    return float(torch.rad2deg(torch.arccos(cos)).mean())
 
 
 def bench_samples(seconds: float = 20.0, workers=(0, 2)) -> list[dict]:

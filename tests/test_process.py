@@ -1,7 +1,6 @@
 """`sportcap process` end to end on a small simulated session, and ingest's handling of bad logs."""
 
 import json
-import shutil
 import subprocess
 import sys
 

@@ -1,16 +1,12 @@
 import torch
 
-from sportcap.body.lbs import batch_rodrigues
+from sportcap.body.lbs import batch_rodrigues, rotation_angle_deg
 from sportcap.body.swing_twist import (
     FLAG_ANTIPARALLEL, FLAG_BONE_DEGENERATE, FLAG_TWIST_UNDETERMINED, FLAG_UNOBSERVED,
     SolverLayout, rotation_between, solve_pose, swing_twist,
 )
 
 
-def _angles_deg(aa_true, aa_est):
-    R1, R2 = batch_rodrigues(aa_true.reshape(-1, 3)), batch_rodrigues(aa_est.reshape(-1, 3))
-    cos = (((R1.transpose(1, 2) @ R2).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
-    return torch.rad2deg(torch.arccos(cos))
 
 
 def _solve(body64, go, bp, be, tr, iterations=3):
@@ -31,13 +27,13 @@ def test_random_poses_rebuilt_from_exact_joints_and_anchors(body64):
     be = torch.randn(B, 10, generator=g, dtype=torch.float64)
     tr = torch.randn(B, 3, generator=g, dtype=torch.float64) * 10
     go2, bp2, tr2, flags = _solve(body64, go, bp, be, tr)
-    err = _angles_deg(torch.cat([go, bp], 1), torch.cat([go2, bp2], 1))
+    err = rotation_angle_deg(torch.cat([go, bp], 1), torch.cat([go2, bp2], 1))
     assert err.mean() < 0.5, err.mean()
     assert torch.allclose(tr2, tr, atol=1e-9)
     assert (flags == 0).all()
     # the plain one-pass swing-twist is worse on soft-skin anchors: the unblending is doing work
     _, bp1, _, _ = _solve(body64, go, bp, be, tr, iterations=1)
-    assert _angles_deg(bp, bp1).mean() > 2 * _angles_deg(bp, bp2).mean()
+    assert rotation_angle_deg(bp, bp1).mean() > 2 * rotation_angle_deg(bp, bp2).mean()
 
 
 def test_rotation_between_degenerate_cases_are_finite_and_flagged():

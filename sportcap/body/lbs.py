@@ -34,6 +34,19 @@ def skew(v: torch.Tensor) -> torch.Tensor:
     return torch.stack([o, -z, y, z, o, -x, -y, x, o], dim=-1).reshape(*v.shape, 3)
 
 
+def rotation_angle_deg(aa_a: torch.Tensor, aa_b: torch.Tensor) -> torch.Tensor:
+    """Geodesic angle in degrees between axis-angle rotations.
+
+    Args:
+        aa_a, aa_b: ... x 3 (or flattened poses, ... x 3k).
+    Returns:
+        N angles, one per rotation (N = all leading elements times k).
+    """
+    R1, R2 = batch_rodrigues(aa_a.reshape(-1, 3)), batch_rodrigues(aa_b.reshape(-1, 3))
+    cos = (((R1.transpose(1, 2) @ R2).diagonal(dim1=1, dim2=2).sum(-1) - 1) / 2).clamp(-1, 1)
+    return torch.rad2deg(torch.arccos(cos))
+
+
 def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     """Rotation matrices to axis-angle, stable at 0 and pi (through a unit quaternion).
 

@@ -6,6 +6,7 @@ import csv
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 from typing import Iterator
 
@@ -55,15 +56,11 @@ def manifest_for(path: Path) -> dict[str, dict]:
     return {}
 
 
-_MANIFESTS: dict[Path, dict[str, dict]] = {}
-
-
+@lru_cache(maxsize=8)
 def _read_manifest(m: Path) -> dict[str, dict]:
-    if m not in _MANIFESTS:
-        with open(m, newline="") as f:
-            rows = csv.DictReader(f, delimiter="\t")
-            _MANIFESTS[m] = {str((m.parent / r["path"]).resolve()): r for r in rows if r.get("path")}
-    return _MANIFESTS[m]
+    with open(m, newline="") as f:
+        rows = csv.DictReader(f, delimiter="\t")
+        return {str((m.parent / r["path"]).resolve()): r for r in rows if r.get("path")}
 
 
 def import_file(path: Path, fps: float, body_path: str | None = None) -> MotionClip:

@@ -122,16 +122,18 @@ def _sided(table: dict[str, Spec], left: dict[str, str], right: dict[str, str]) 
     return {name: out[name] for name in JOINT_NAMES}
 
 
+def _trunk(pelvis: str, spine1: str, spine2: str, neck: str, head: str) -> dict[str, Spec]:
+    """The centre line of a rig: spine3 (SMPL's chest joint) lies between spine2 and the neck."""
+    return {"pelvis": pelvis, "spine1": spine1, "spine2": spine2,
+            "spine3": Lerp(spine2, neck, SPINE3_FRACTION), "neck": neck, "head": head}
+
+
 # SMPL spine1/spine2/spine3 = low back / mid back / chest. Each map picks the source joints nearest
 # those heights; hands use a finger-base joint where the rig has one at knuckle distance.
 RIGS = (
     Rig("iclone_cc", 0.01, _sided({
-        "pelvis": "CC_Base_Hip",  # CC_Base_Pelvis is rigidly fixed to it in every file
-        "spine1": "CC_Base_Spine01",
-        "spine2": "CC_Base_Spine02",
-        "spine3": Lerp("CC_Base_Spine02", "CC_Base_NeckTwist01", SPINE3_FRACTION),
-        "neck": "CC_Base_NeckTwist01",
-        "head": "CC_Base_Head",
+        # the pelvis is CC_Base_Hip: CC_Base_Pelvis is rigidly fixed to it in every file
+        **_trunk("CC_Base_Hip", "CC_Base_Spine01", "CC_Base_Spine02", "CC_Base_NeckTwist01", "CC_Base_Head"),
         "*_hip": "CC_Base_{S}_Thigh",
         "*_knee": "CC_Base_{S}_Calf",
         "*_ankle": "CC_Base_{S}_Foot",
@@ -143,12 +145,7 @@ RIGS = (
         "*_hand": "CC_Base_{S}_Mid1",
     }, {"S": "L"}, {"S": "R"})),
     Rig("cgspeed_daz", 0.01, _sided({
-        "pelvis": "hip",
-        "spine1": "abdomen",
-        "spine2": "chest",
-        "spine3": Lerp("chest", "neck", SPINE3_FRACTION),
-        "neck": "neck",
-        "head": "head",
+        **_trunk("hip", "abdomen", "chest", "neck", "head"),
         "*_hip": "{s}Thigh",
         "*_knee": "{s}Shin",
         "*_ankle": "{s}Foot",
@@ -160,12 +157,7 @@ RIGS = (
         "*_hand": "{s}Mid1",
     }, {"s": "l"}, {"s": "r"})),
     Rig("makehuman", 0.01, _sided({
-        "pelvis": "hip",
-        "spine1": "abdomen",
-        "spine2": "chest",
-        "spine3": Lerp("chest", "neck", SPINE3_FRACTION),
-        "neck": "neck",
-        "head": "head",
+        **_trunk("hip", "abdomen", "chest", "neck", "head"),
         "*_hip": "{s}hip",
         "*_knee": "{s}knee",
         "*_ankle": "{s}foot",
@@ -179,12 +171,7 @@ RIGS = (
     # cgspeed's CMU rigs put the clavicle joint on the spine and the finger joints 4 cm past the
     # wrist, so collars and hands are filled along those segments.
     Rig("cgspeed_max", 0.056444, _sided({
-        "pelvis": "Hips",
-        "spine1": "Chest",
-        "spine2": "Chest2",
-        "spine3": Lerp("Chest2", "Neck", SPINE3_FRACTION),
-        "neck": "Neck",
-        "head": "Head",
+        **_trunk("Hips", "Chest", "Chest2", "Neck", "Head"),
         "*_hip": "{S}Hip",
         "*_knee": "{S}Knee",
         "*_ankle": "{S}Ankle",
@@ -196,12 +183,7 @@ RIGS = (
         "*_hand": Ray("{S}Wrist", "{s}hand", "{L}Fingers", HAND_LENGTH, "{s}hand"),
     }, {"S": "Left", "s": "l", "L": "L"}, {"S": "Right", "s": "r", "L": "R"})),
     Rig("cgspeed_mb", 0.056444, _sided({
-        "pelvis": "Hips",
-        "spine1": "Spine",
-        "spine2": "Spine1",
-        "spine3": Lerp("Spine1", "Neck1", SPINE3_FRACTION),
-        "neck": "Neck1",  # "Neck" sits at Spine1, below the shoulders
-        "head": "Head",
+        **_trunk("Hips", "Spine", "Spine1", "Neck1", "Head"),  # "Neck" sits at Spine1, below the shoulders
         "*_hip": "{S}UpLeg",
         "*_knee": "{S}Leg",
         "*_ankle": "{S}Foot",

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
+from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.motion import library
@@ -218,8 +219,6 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 def _place(pose: np.ndarray, transl: np.ndarray, xy: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     """Rotate a motion about z by yaw and move its first frame's pelvis over xy."""
-    from scipy.spatial.transform import Rotation
-
     Rz = Rotation.from_rotvec([0.0, 0.0, yaw])
     pose = pose.copy()
     pose[:, :3] = (Rz * Rotation.from_rotvec(pose[:, :3])).as_rotvec()
