@@ -80,8 +80,8 @@ def _legs(model: BodyModel, betas: np.ndarray) -> np.ndarray:
     return (j[:, 0, 1] - v[..., 1].min(1).values).numpy().astype(np.float64)
 
 
-def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np.ndarray, np.ndarray]:
-    """Trajectories and body motion for the whole session: motion (P x S), team (P), times (S)."""
+def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np.ndarray]:
+    """Trajectories and body motion for the whole session: motion (P x S samples) and team (P)."""
     rng = np.random.default_rng(cfg.seed)
     traj = simulate_play(
         cfg.scenario, cfg.players, cfg.duration_s, (venue.field_length_m, venue.field_width_m), cfg.seed, cfg.sim_rate_hz
@@ -92,7 +92,7 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
     feats = [clip_features(c, leg) for c, leg in zip(clips, legs_clip)]
     betas = np.clip(rng.normal(0.0, 0.8, (cfg.players, model.num_betas)), -2.0, 2.5)
     motion = animate(traj, feats, betas, _legs(model, betas), cfg.seed + 1)
-    return motion, traj.team, traj.times
+    return motion, traj.team
 
 
 def _pose(model: BodyModel, shaped, motion: BodyMotion, s: int, j0: torch.Tensor):
@@ -178,7 +178,7 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
     venue = load_venue(cfg.venue)
     rig = load_rig(cfg.sensors)
     model = load_body_model()
-    motion, team, times = plan(cfg, venue, model)
+    motion, team = plan(cfg, venue, model)
     P, S = motion.transl.shape[:2]
     sample_ns = round(1e9 / cfg.sim_rate_hz)
     gt_every = int(round(cfg.sim_rate_hz / cfg.frame_rate_hz))
