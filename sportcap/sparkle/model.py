@@ -30,15 +30,30 @@ BACKGROUND = NUM_JOINTS  # part label of points not on the person
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Widths; `paper` follows the appendix (anchor features 1024, 2-layer decoder, 8 heads)."""
+    """Widths. The defaults are the `cpu` model; configs/model/paper.yaml gives the appendix's widths
+    (PointNet 1024, GRU 512 x 2, heads 512-256, segmentation 1024-512-256, anchors 1024, 8 heads)."""
 
-    point_width: int = 128  # per-frame PointNet feature
-    gru_width: int = 128
+    point_width: int = 128  # per-frame PointNet feature (paper 1024)
+    traj_width: int = 32  # trajectory signal encoder (paper 3-64-128)
+    gru_width: int = 128  # per direction (paper 512)
+    head_widths: tuple[int, ...] = (128, 64)  # joint / translation / offset / anchor heads (paper 512, 256)
+    seg_widths: tuple[int, ...] = (128, 64)  # part and anchor segmentation heads (paper 1024, 512, 256)
     local_width: int = 64  # shared light PointNet of the point-aligned refinement
-    anchor_width: int = 128  # SAE feature (paper: 1024)
+    anchor_width: int = 128  # SAE feature (paper 1024)
     decoder_layers: int = 2
-    heads: int = 4  # paper: 8
+    heads: int = 4  # paper 8
+    ff_width: int = 256  # transformer feed-forward
     solver_width: int = 128
+    solver_layers: int = 1
+
+    @staticmethod
+    def from_dict(d: dict) -> "ModelConfig":
+        names = {f for f in ModelConfig.__dataclass_fields__}
+        bad = sorted(set(d) - names)
+        if bad:
+            raise ValueError(f"model: unknown key {bad[0]!r} (known: {', '.join(sorted(names))})")
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return ModelConfig(**d)
 
 
 def mlp(widths: list[int], last_act: bool = True) -> nn.Sequential:
@@ -51,6 +66,22 @@ def mlp(widths: list[int], last_act: bool = True) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+class PointHead(nn.Module):
+    """Per-point classifier on [point feature, frame feature] whose first layer is split, so the
+    frame half is computed once per frame instead of once per point (the same function, 3x fewer
+    FLOPs on the CPU)."""
+
+    def __init__(self, point_in: int, frame_in: int, widths: tuple[int, ...], out: int):
+        super().__init__()
+        self.point = nn.Linear(point_in, widths[0])
+        self.frame = nn.Linear(frame_in, widths[0], bias=False)
+        self.rest = nn.Sequential(nn.LayerNorm(widths[0]), nn.GELU(), mlp([*widths, out], last_act=False))
+
+    def forward(self, point_feat: torch.Tensor, frame_feat: torch.Tensor) -> torch.Tensor:
+        """point_feat B x T x N x c, frame_feat B x T x g -> B x T x N x out."""
+        return self.rest(self.point(point_feat) + self.frame(frame_feat)[:, :, None])
+
+
 def _neighbours() -> torch.Tensor:
     """J x J adjacency of the kinematic tree (parent and children), for the neighbour feature."""
     a = torch.zeros(NUM_JOINTS, NUM_JOINTS)
@@ -60,48 +91,56 @@ def _neighbours() -> torch.Tensor:
     return a
 
 
+def _decoder(width: int, layers: int, cfg: ModelConfig) -> nn.TransformerDecoder:
+    layer = nn.TransformerDecoderLayer(width, cfg.heads, cfg.ff_width, dropout=0.0, batch_first=True, norm_first=True)
+    return nn.TransformerDecoder(layer, layers)
+
+
 class PointAlignedSkeletonTracker(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
-        c = cfg.point_width
-        self.point_mlp = mlp([3, 64, c, 2 * c])
-        self.gru = nn.GRU(2 * c, cfg.gru_width, batch_first=True, bidirectional=True)
-        g = 2 * cfg.gru_width
-        self.joint_head = mlp([g, g, NUM_JOINTS * 3 + 3], last_act=False)  # joints (root-relative) + translation
-        self.seg_head = mlp([2 * c + g, c, NUM_JOINTS + 1], last_act=False)
-        self.local = mlp([6, 32, cfg.local_width])
-        self.offset_head = mlp([cfg.local_width + g, cfg.local_width, 3], last_act=False)
+        c, g, hw = cfg.point_width, 2 * cfg.gru_width, list(cfg.head_widths)
+        self.point_mlp = mlp([3, 64, 128, c])
+        self.traj_mlp = mlp([3, 64, cfg.traj_width])
+        self.gru = nn.GRU(c + cfg.traj_width, cfg.gru_width, batch_first=True, bidirectional=True)
+        self.joint_head = mlp([g, *hw, NUM_JOINTS * 3], last_act=False)  # root-relative
+        self.transl_head = mlp([g, *hw, 3], last_act=False)
+        self.seg_head = PointHead(c, g, cfg.seg_widths, NUM_JOINTS + 1)
+        self.local = mlp([6, 64, cfg.local_width])
+        self.offset_head = mlp([cfg.local_width + g, *hw, 3], last_act=False)
         self.register_buffer("adjacency", _neighbours())
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
-        """points B x T x N x 3 (normalised: centred per window), mask B x T x N."""
+        """points B x T x N x 3 (normalised, see sparkle.points.normalise), mask B x T x N."""
         B, T, N, _ = points.shape
         m = mask[..., None].to(points.dtype)
-        # 1. per-frame PointNet (masked max pool), bidirectional GRU over the window
-        f = self.point_mlp(points)  # B T N 2c
-        g_frame = (f + (m - 1) * 1e4).max(2).values  # B T 2c
-        h, _ = self.gru(g_frame)  # B T g
-        out = self.joint_head(h)
-        transl = out[..., -3:]
-        j_init = out[..., :-3].reshape(B, T, NUM_JOINTS, 3) + transl[..., None, :]
+        # 1. per-frame PointNet (masked max pool) and the trajectory signal (per-frame centroid), biGRU
+        f = self.point_mlp(points)  # B T N c
+        g_frame = (f + (m - 1) * 1e4).max(2).values  # B T c
+        centroid = (points * m).sum(2) / m.sum(2).clamp_min(1)  # B T 3
+        h, _ = self.gru(torch.cat([g_frame, self.traj_mlp(centroid)], -1))  # B T g
+        transl = self.transl_head(h)
+        j_init = self.joint_head(h).reshape(B, T, NUM_JOINTS, 3) + transl[..., None, :]
         # 2. part labels per point
-        logits = self.seg_head(torch.cat([f, h[:, :, None].expand(-1, -1, N, -1)], -1))  # B T N J+1
+        logits = self.seg_head(f, h)  # B T N J+1
         label = logits.argmax(-1)
         # 3. point-aligned refinement: points about the translation and about their joint
         centred = points - transl[:, :, None]
         own = torch.gather(j_init, 2, label.clamp_max(NUM_JOINTS - 1)[..., None].expand(-1, -1, -1, 3)) - transl[:, :, None]
         local = self.local(torch.cat([centred, centred - own], -1))  # B T N w
-        onehot = nn.functional.one_hot(label, NUM_JOINTS + 1)[..., :NUM_JOINTS].to(points.dtype) * m  # B T N J
-        # label-wise max pooling: per joint, the max over its points (empty joints get -inf -> 0)
-        pooled = (local[:, :, :, None] + (onehot[..., None] - 1) * 1e4).max(2).values  # B T J w
-        count = onehot.sum(2)  # B T J
-        pooled = torch.where(count[..., None] > 0, pooled, torch.zeros_like(pooled))
+        # label-wise max pooling: per joint, the max over its points (a scatter, not a B T N J w mask)
+        slot = torch.where(mask, label, torch.full_like(label, NUM_JOINTS))  # padding joins the background
+        w = local.shape[-1]
+        pooled = local.new_zeros(B, T, NUM_JOINTS + 1, w).scatter_reduce(
+            2, slot[..., None].expand(-1, -1, -1, w), local, reduce="amax", include_self=False)[:, :, :NUM_JOINTS]
+        count = nn.functional.one_hot(slot, NUM_JOINTS + 1)[..., :NUM_JOINTS].sum(2).to(points.dtype)  # B T J
         # joints with fewer than 3 points borrow the mean of their tree neighbours' features
         neigh = (self.adjacency @ pooled) / self.adjacency.sum(1, keepdim=True).clamp_min(1)
         feat = torch.where(count[..., None] >= 3, pooled, neigh)
         delta = self.offset_head(torch.cat([feat, h[:, :, None].expand(-1, -1, NUM_JOINTS, -1)], -1))
         joints = j_init + delta
-        return {"j_init": j_init, "joints": joints, "transl": transl + delta[:, :, 0], "part_logits": logits, "joint_feat": feat}
+        return {"j_init": j_init, "joints": joints, "transl": transl + delta[:, :, 0], "part_logits": logits,
+                "joint_feat": feat, "point_feat": f}
 
 
 class SkeletonAnchorEstimator(nn.Module):
@@ -111,21 +150,23 @@ class SkeletonAnchorEstimator(nn.Module):
         self.register_buffer("m_j2a", torch.as_tensor(m_j2a, dtype=torch.float32))  # J x K
         self.anchor_enc = mlp([3, w // 4, w // 2, w])
         self.joint_enc = mlp([3 + cfg.local_width, w, w])
-        layer = nn.TransformerDecoderLayer(w, cfg.heads, 2 * w, dropout=0.0, batch_first=True)
-        self.decoder = nn.TransformerDecoder(layer, cfg.decoder_layers)
-        self.anchor_head = mlp([w, w // 2, w // 4, 3], last_act=False)
-        self.seg_head = mlp([3 + w, w // 2, NUM_ANCHORS + 1], last_act=False)
+        self.anchor_id = nn.Parameter(torch.zeros(NUM_ANCHORS, w))  # which anchor / joint a token is
+        self.joint_id = nn.Parameter(torch.zeros(NUM_JOINTS, w))
+        nn.init.normal_(self.anchor_id, std=0.02)
+        nn.init.normal_(self.joint_id, std=0.02)
+        self.decoder = _decoder(w, cfg.decoder_layers, cfg)
+        self.anchor_head = mlp([w, *cfg.head_widths, 3], last_act=False)
+        self.seg_head = PointHead(cfg.point_width, w, cfg.seg_widths, NUM_ANCHORS + 1)
 
-    def forward(self, points, joints, joint_feat, transl) -> dict[str, torch.Tensor]:
-        """points B x T x N x 3, joints B x T x J x 3, joint_feat B x T x J x w, transl B x T x 3."""
-        B, T, N, _ = points.shape
+    def forward(self, point_feat, joints, joint_feat, transl) -> dict[str, torch.Tensor]:
+        """point_feat B x T x N x c, joints B x T x J x 3, joint_feat B x T x J x w, transl B x T x 3."""
+        B, T, N, _ = point_feat.shape
         a_init = torch.einsum("jk,btjc->btkc", self.m_j2a, joints)  # B T K 3
-        q = self.anchor_enc(a_init - transl[:, :, None]).reshape(B * T, NUM_ANCHORS, -1)
-        kv = self.joint_enc(torch.cat([joints - transl[:, :, None], joint_feat], -1)).reshape(B * T, NUM_JOINTS, -1)
+        q = (self.anchor_enc(a_init - transl[:, :, None]) + self.anchor_id).reshape(B * T, NUM_ANCHORS, -1)
+        kv = (self.joint_enc(torch.cat([joints - transl[:, :, None], joint_feat], -1)) + self.joint_id).reshape(B * T, NUM_JOINTS, -1)
         z = self.decoder(q, kv)  # (B T) K w
         anchors = a_init + self.anchor_head(z).reshape(B, T, NUM_ANCHORS, 3)
-        g = z.max(1).values.reshape(B, T, 1, -1).expand(-1, -1, N, -1)
-        seg = self.seg_head(torch.cat([points - transl[:, :, None], g], -1))  # B T N K+1
+        seg = self.seg_head(point_feat, z.max(1).values.reshape(B, T, -1))  # B T N K+1
         return {"a_init": a_init, "anchors": anchors, "anchor_logits": seg}
 
 
@@ -137,19 +178,21 @@ class SolverRefiner(nn.Module):
         w = cfg.solver_width
         self.pose_enc = mlp([9, w, w])
         self.sparkle_enc = mlp([3, w, w])
-        self.attn = nn.MultiheadAttention(w, cfg.heads, batch_first=True)
-        self.pose_head = mlp([w, w, 6], last_act=False)
-        self.shape_head = mlp([w, w, NUM_BETAS], last_act=False)
-        self.token = nn.Parameter(torch.zeros(1, 1, w))
+        self.query_id = nn.Parameter(torch.zeros(NUM_JOINTS + 1, w))  # 24 joint rotations + a shape token
+        self.key_id = nn.Parameter(torch.zeros(NUM_JOINTS + NUM_ANCHORS, w))
+        nn.init.normal_(self.query_id, std=0.02)
+        nn.init.normal_(self.key_id, std=0.02)
+        self.decoder = _decoder(w, cfg.solver_layers, cfg)
+        self.pose_head = mlp([w, *cfg.head_widths, 6], last_act=False)
+        self.shape_head = mlp([w, *cfg.head_widths, NUM_BETAS], last_act=False)
 
     def forward(self, R_init: torch.Tensor, joints: torch.Tensor, anchors: torch.Tensor, transl: torch.Tensor):
-        """R_init B x T x J x 3 x 3 local rotations; joints, anchors venue-frame; returns R, betas."""
+        """R_init B x T x J x 3 x 3 local rotations; joints, anchors, transl normalised; returns R, betas."""
         B, T = joints.shape[:2]
         q = self.pose_enc(R_init.reshape(B * T, NUM_JOINTS, 9))
-        q = torch.cat([q, self.token.expand(B * T, -1, -1)], 1)
-        kv = self.sparkle_enc(torch.cat([joints, anchors], 2).reshape(B * T, -1, 3) - transl.reshape(B * T, 1, 3))
-        z, _ = self.attn(q, kv, kv)
-        z = z + q
+        q = torch.cat([q, q.new_zeros(B * T, 1, q.shape[-1])], 1) + self.query_id
+        kv = self.sparkle_enc(torch.cat([joints, anchors], 2).reshape(B * T, -1, 3) - transl.reshape(B * T, 1, 3)) + self.key_id
+        z = self.decoder(q, kv)
         d6 = self.pose_head(z[:, :NUM_JOINTS]).reshape(B, T, NUM_JOINTS, 6)
         R = R_init @ rotation_6d(d6)  # a learned correction of the analytic rotation
         betas = self.shape_head(z[:, -1]).reshape(B, T, NUM_BETAS).mean(1)
@@ -190,13 +233,16 @@ class Sparkle(nn.Module):
         self.register_buffer("rest_joints", rest.joints[0])
         self.register_buffer("rest_anchors", rest.vertices[0, s.anchor_vertices])
         self.register_buffer("anchor_weights", torch.as_tensor(body_data.weights[s.anchor_vertices], dtype=torch.float32))
+        # rest pelvis = pelvis_template + pelvis_dirs @ betas: gives SMPL transl from a predicted pelvis
+        self.register_buffer("pelvis_template", body.j_template[0].clone())
+        self.register_buffer("pelvis_dirs", body.j_shapedirs[0].clone())  # 3 x S
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
         from sportcap.body.lbs import batch_rodrigues
         from sportcap.body.swing_twist import solve_pose
 
         out = self.pst(points, mask)
-        out.update(self.sae(points, out["joints"], out["joint_feat"], out["transl"]))
+        out.update(self.sae(out["point_feat"], out["joints"], out["joint_feat"], out["transl"]))
         B, T = points.shape[:2]
         J, A = out["joints"].reshape(B * T, NUM_JOINTS, 3), out["anchors"].reshape(B * T, NUM_ANCHORS, 3)
         with torch.no_grad():  # analytic initialisation: no gradient through the solver

@@ -1,0 +1,72 @@
+"""Run a trained Sparkle on people's points: venue-frame points in, SMPL-format bodies out.
+
+Shapes: B = people, T = window frames, N = points per frame (any count; sampled to 256).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sportcap.body.lbs import matrix_to_axis_angle
+from sportcap.sparkle.model import NUM_JOINTS, Sparkle
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim
+
+NUM_POINTS = 256  # the paper's farthest-point-sampled input size
+
+
+@dataclass(frozen=True)
+class BodyEstimate:
+    """Per person per frame, venue frame (metres, radians axis-angle)."""
+
+    joints: np.ndarray  # B x T x 24 x 3
+    anchors: np.ndarray  # B x T x 32 x 3
+    global_orient: np.ndarray  # B x T x 3
+    body_pose: np.ndarray  # B x T x 69
+    betas: np.ndarray  # B x 10
+    transl: np.ndarray  # B x T x 3 (SMPL transl: pelvis = rest pelvis(betas) + transl)
+    joint_confidence: np.ndarray  # B x T x 24 in [0, 1]
+
+
+def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS):
+    """Sample each frame to k points, normalise each window, trim unused padding.
+
+    points B x T x N x 3 venue frame, mask B x T x N -> (points B x T x k' x 3, mask, centre B x 3).
+    """
+    prefix = bool((mask[..., 1:] <= mask[..., :-1]).all())  # valid points first in every row
+    if points.shape[-2] > k or not prefix:
+        idx, valid = farthest_point_sample(points, mask, min(k, points.shape[-2]))
+        points, mask = gather_points(points, idx), valid
+    points, centre = normalise(points, mask)
+    points, mask = trim(points, mask)
+    return points, mask, centre
+
+
+def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """B x T x N x 25 logits -> B x T x 24: 1 - exp(-n / 2), n = the soft count of points on the joint.
+
+    A joint no point lands on is a guess from its neighbours and the window: confidence near 0;
+    two or more points on it: above 0.6.
+    """
+    p = part_logits.softmax(-1)[..., :NUM_JOINTS] * mask[..., None]
+    return 1 - torch.exp(-p.sum(2) / 2)
+
+
+@torch.no_grad()
+def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: bool = True) -> BodyEstimate:
+    """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose)."""
+    model.eval()
+    pts, m, centre = prepare(points, mask)
+    out = model(pts, m)
+    B, T = m.shape[:2]
+    R = out["rotations"] if refine else out["R_init"]
+    aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B, T, NUM_JOINTS * 3)
+    betas = out["betas"]
+    c = centre[:, None, None]
+    joints, anchors = out["joints"] + c, out["anchors"] + c
+    rest_pelvis = model.pelvis_template + betas @ model.pelvis_dirs[:, : betas.shape[1]].T  # B x 3
+    transl = joints[:, :, 0] - rest_pelvis[:, None]
+    f = lambda x: x.float().cpu().numpy()  # noqa: E731
+    return BodyEstimate(f(joints), f(anchors), f(aa[..., :3]), f(aa[..., 3:]), f(betas), f(transl), f(joint_confidence(out["part_logits"], m)))
