@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -85,6 +86,9 @@ def _process(args) -> int:
     from sportcap.process import PipelineConfig, process
 
     cfg = PipelineConfig.load(args.config)
+    if args.no_pose or args.checkpoint:
+        pose = dataclasses.replace(cfg.pose, enabled=not args.no_pose, checkpoint=args.checkpoint or cfg.pose.checkpoint)
+        cfg = dataclasses.replace(cfg, pose=pose)
     s = process(args.log, args.out, cfg, calibration=args.calibration, progress=not args.quiet)
     for w in s["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
@@ -111,6 +115,16 @@ def _bench_tracking(args) -> int:
     rows = bench_tracking(args.workdir, tuple(args.seeds), tuple(args.scenarios), args.duration, args.players)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+def _train(args) -> int:
+    from sportcap.sparkle.train import TrainConfig, train
+
+    cfg = TrainConfig.load(args.config)
+    if args.steps is not None:
+        cfg = TrainConfig(cfg.kind, cfg.model, cfg.data, {**cfg.train, "steps": args.steps}, cfg.source)
+    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device)
     return 0
 
 
@@ -197,7 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, type=Path, help="output folder")
     pr.add_argument("--config", default=None, help="pipeline YAML (default: configs/pipeline/default.yaml)")
     pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
-    pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture (not in this version yet: tracking only)")
+    pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")
+    pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture: tracking only")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     pr.set_defaults(func=_process)
 
@@ -231,6 +246,15 @@ def build_parser() -> argparse.ArgumentParser:
     mr.add_argument("--frames", type=int, default=5, help="number of frames drawn (default 5)")
     mr.add_argument("--body", default=None, help="body model file (default: the built-in model)")
     mr.set_defaults(func=_motions_render)
+
+    t = sub.add_parser("train", help="train Sparkle (or the direct-regression baseline) on simulated windows")
+    t.add_argument("--config", default="configs/model/cpu.yaml", help="model config YAML (configs/model/{cpu,paper,direct}.yaml)")
+    t.add_argument("--out", required=True, help="run folder: data/ cache, last.pt (resumable), model.pt, log.jsonl, val.json")
+    t.add_argument("--data", default=None, help="window cache folder to use or fill (default OUT/data); share it between runs")
+    t.add_argument("--steps", type=int, default=None, help="override the config's training steps")
+    t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
+    t.add_argument("--restart", action="store_true", help="ignore OUT/last.pt instead of resuming from it")
+    t.set_defaults(func=_train)
 
     b = sub.add_parser("bench", help="benchmarks that print measured numbers").add_subparsers(dest="what", required=True)
     bb = b.add_parser("body", help="body-model forward time for several batch sizes")

@@ -49,6 +49,7 @@ class SampleConfig:
     sensor_height_m: tuple[float, float] = (1.5, 8.0)
     sensors: tuple[str, ...] = ("os1-128-1024", "os1-128-2048", "os1-64-1024", "vlp-16", "livox-avia-like")
     max_occluders: int = 3
+    max_views: int = 3  # sensors seeing the person (1 to this many, uniformly)
     split: str = "train"
     seed: int = 0
     mirror: bool = True
@@ -123,6 +124,39 @@ class PersonWindows(torch.utils.data.IterableDataset):
             window = library.mirror(window)
         return window.pose().reshape(T, -1), window.transl.copy(), window
 
+    def _near_rays(self, spec, pattern, az, el, origin, d, phi, rng) -> np.ndarray:
+        """Directions (R x 3) of the rays of a sensor at `origin` aimed near a person d metres away
+        at azimuth phi (a 1.2 m-radius cylinder, ground to 2.5 m); the sensor is tilted so the person
+        sits inside its vertical field of view, as a rig would be."""
+        h = float(origin[2])
+        tilt = np.arctan2(1.0 - h, d) + rng.normal(0, np.radians(3))
+        el = el + tilt
+        near_d = max(d - 1.5, 0.5)
+        half = np.arctan2(1.2, max(d - 1.2, 0.5))
+        d_az = np.abs(np.angle(np.exp(1j * (az - phi))))
+        el_lo, el_hi = np.arctan2(-h, near_d), np.arctan2(2.5 - h, near_d if h < 2.5 else d + 1.5)
+        rays = np.flatnonzero((d_az <= half) & (el >= el_lo) & (el <= el_hi))
+        return _tilted(pattern.directions[rays], az[rays], tilt)
+
+    def _hits(self, caster, spec, origin, dirs, target, rng):
+        """Cast one view: points kept (M x 3), whether each is on the person, its nearest vertex.
+
+        Kept: what hit the person, plus what landed within 1.2 m of it above the ground cut a
+        detector makes (occluders in contact, clutter): the crops the pipeline will feed.
+        """
+        origin = origin.astype(np.float32)
+        hits = caster.cast(origin, dirs, spec.max_range_m)
+        ok = np.isfinite(hits.distance) & (hits.distance >= spec.min_range_m) & (rng.random(len(dirs)) >= spec.dropout)
+        r = np.where(ok, hits.distance, 0.0) + rng.normal(0, spec.range_noise_m, len(dirs))  # misses are inf
+        p = origin + dirs.astype(np.float64) * r[:, None]
+        near = ok & (np.linalg.norm(p[:, :2] - target, axis=1) < 1.2) & (p[:, 2] > 0.1)
+        keep = np.flatnonzero((ok & (hits.body == 0)) | near)
+        on = hits.body[keep] == 0
+        b = hits.bary[keep]
+        w = np.stack([1 - b[:, 0] - b[:, 1], b[:, 0], b[:, 1]], 1)
+        vert = self.model.faces.numpy()[np.where(on, hits.face[keep], 0), w.argmax(1)]
+        return p[keep], on, vert
+
     def sample(self, rng, casters: list[Raycaster]) -> dict[str, torch.Tensor]:
         cfg, T = self.cfg, self.cfg.window
         name = cfg.sensors[rng.integers(len(cfg.sensors))]
@@ -154,43 +188,33 @@ class PersonWindows(torch.utils.data.IterableDataset):
             betas = f32(np.repeat(np.stack([b[2] for b in bodies]), T, axis=0))
             out = self.model(f32(pose[:, :3]), f32(pose[:, 3:]), betas, f32(np.concatenate([b[1] for b in bodies])))
         verts = out.vertices.numpy().reshape(1 + k, T, -1, 3)
-        # 2. only the rays aimed near the person (a 1.2 m-radius cylinder, ground to 2.5 m)
-        origin = np.array([0.0, 0.0, h], dtype=np.float32)
-        # the sensor is tilted so the person sits inside its vertical field of view, as a rig would be
-        tilt = np.arctan2(1.0 - h, d) + rng.normal(0, np.radians(3))
-        el = el + tilt
-        near_d = max(d - 1.5, 0.5)
-        half = np.arctan2(1.2, max(d - 1.2, 0.5))
-        d_az = np.abs(np.angle(np.exp(1j * (az - phi))))
-        el_lo, el_hi = np.arctan2(-h, near_d), np.arctan2(2.5 - h, near_d if h < 2.5 else d + 1.5)
-        rays = np.flatnonzero((d_az <= half) & (el >= el_lo) & (el <= el_hi))
-        dirs = _tilted(pattern.directions[rays], az[rays], tilt)
-        faces = self.model.faces.numpy()
+        # 2. the views: this sensor at the origin, and up to max_views - 1 more of the same kind
+        # around the person (rigs surround the pitch; the pipeline merges every sensor's points)
+        views = [(np.array([0.0, 0.0, h]), target, d, phi)]
+        for _ in range(int(rng.integers(1, cfg.max_views + 1)) - 1):
+            dv = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
+            psi = rng.uniform(-np.pi, np.pi)
+            o = np.array([target[0] + dv * np.cos(psi), target[1] + dv * np.sin(psi), rng.uniform(*cfg.sensor_height_m)])
+            views.append((o, target, dv, np.arctan2(target[1] - o[1], target[0] - o[0])))
+        rays = [self._near_rays(spec, pattern, az, el, o, dv, ph, rng) for o, _, dv, ph in views]
         pts = np.zeros((T, cfg.max_points, 3), np.float32)
         part = np.full((T, cfg.max_points), BACKGROUND, np.int64)
         anchor = np.full((T, cfg.max_points), -1, np.int64)
         mask = np.zeros((T, cfg.max_points), bool)
         for t in range(T):
             caster.set_bodies(verts[:, t])
-            hits = caster.cast(origin, dirs, spec.max_range_m)
-            ok = np.isfinite(hits.distance) & (hits.distance >= spec.min_range_m) & (rng.random(len(rays)) >= spec.dropout)
-            on_target = ok & (hits.body == 0)
-            # keep what hit the person, plus what landed within 1.2 m of it above the ground cut a
-            # detector makes (occluders in contact, clutter): the crops the pipeline will feed
-            r = np.where(ok, hits.distance, 0.0) + rng.normal(0, spec.range_noise_m, len(rays))  # misses are inf
-            p = origin + dirs.astype(np.float64) * r[:, None]
-            near = ok & (np.linalg.norm(p[:, :2] - target, axis=1) < 1.2) & (p[:, 2] > 0.1)
-            keep = np.flatnonzero(on_target | near)
+            got = [self._hits(caster, spec, o, dirs, target, rng) for (o, *_), dirs in zip(views, rays)]
+            p = np.concatenate([g[0] for g in got])
+            body_hit = np.concatenate([g[1] for g in got])
+            vert = np.concatenate([g[2] for g in got])
+            keep = np.arange(len(p))
             if len(keep) > cfg.max_points:
                 keep = np.sort(rng.choice(keep, cfg.max_points, replace=False))
             n = len(keep)
             pts[t, :n] = p[keep]
             mask[t, :n] = True
-            body_hit = hits.body[keep] == 0
-            w = np.stack([1 - hits.bary[keep, 0] - hits.bary[keep, 1], hits.bary[keep, 0], hits.bary[keep, 1]], 1)
-            vert = faces[np.where(body_hit, hits.face[keep], 0), w.argmax(1)]
-            part[t, :n] = np.where(body_hit, self.model.data.sparkle.vertex_joints[vert], BACKGROUND)
-            anchor[t, :n] = np.where(body_hit, self.anchor_of_vertex[vert], -1)
+            part[t, :n] = np.where(body_hit[keep], self.model.data.sparkle.vertex_joints[vert[keep]], BACKGROUND)
+            anchor[t, :n] = np.where(body_hit[keep], self.anchor_of_vertex[vert[keep]], -1)
         s = self.model.data.sparkle
         J = out.joints.numpy().reshape(1 + k, T, 24, 3)[0]
         A = verts[0][:, s.anchor_vertices]
@@ -200,7 +224,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             "global_orient": f32(pose[:T, :3]), "body_pose": f32(pose[:T, 3:]),
             "betas": f32(bodies[0][2]), "transl": f32(bodies[0][1]),
             "distance": torch.tensor(d, dtype=torch.float32), "occluders": torch.tensor(k),
-            "sensor": torch.tensor(cfg.sensors.index(name)),
+            "sensor": torch.tensor(cfg.sensors.index(name)), "views": torch.tensor(len(views)),
         }
 
 

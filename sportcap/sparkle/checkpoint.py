@@ -27,7 +27,7 @@ class CheckpointError(ValueError):
 
 def write(path: str | os.PathLike, model: torch.nn.Module, meta: dict, extra: dict | None = None) -> Path:
     """Atomically write weights + config + meta (+ optional training state for resuming)."""
-    kind = "sparkle" if isinstance(model, Sparkle) else type(model).__name__
+    kind = "sparkle" if isinstance(model, Sparkle) else type(model).__name__  # baseline: "DirectRegression"
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     obj = {"format": FORMAT, "kind": kind, "config": _plain(asdict(model.cfg)), "state_dict": state, "meta": _plain(meta)}
     if extra:
@@ -61,7 +61,7 @@ def load(path: str | os.PathLike = DEFAULT_CHECKPOINT, device: str | torch.devic
 
         if obj["kind"] != DirectRegression.__name__:
             raise CheckpointError(f"{path}: unknown model kind {obj['kind']!r}")
-        model = DirectRegression(BaselineConfig.from_dict(obj["config"]))
+        model = DirectRegression(BaselineConfig.from_dict(obj["config"]), body_data)
     try:
         model.load_state_dict(obj["state_dict"])
     except RuntimeError as e:
@@ -70,9 +70,11 @@ def load(path: str | os.PathLike = DEFAULT_CHECKPOINT, device: str | torch.devic
 
 
 def _plain(x):
-    """Tuples to lists recursively (weights_only loading accepts plain containers)."""
+    """Tuples to lists, numpy to Python, recursively (weights_only loading accepts plain containers)."""
     if isinstance(x, dict):
         return {str(k): _plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
         return [_plain(v) for v in x]
+    if hasattr(x, "tolist") and not isinstance(x, torch.Tensor):  # numpy scalars and arrays
+        return x.tolist()
     return x

@@ -37,7 +37,7 @@ class ModelConfig:
     traj_width: int = 32  # trajectory signal encoder (paper 3-64-128)
     gru_width: int = 128  # per direction (paper 512)
     head_widths: tuple[int, ...] = (128, 64)  # joint / translation / offset / anchor heads (paper 512, 256)
-    seg_widths: tuple[int, ...] = (128, 64)  # part and anchor segmentation heads (paper 1024, 512, 256)
+    seg_widths: tuple[int, ...] = (64,)  # part and anchor segmentation heads (paper 1024, 512, 256)
     local_width: int = 64  # shared light PointNet of the point-aligned refinement
     anchor_width: int = 128  # SAE feature (paper 1024)
     decoder_layers: int = 2
@@ -56,13 +56,14 @@ class ModelConfig:
         return ModelConfig(**d)
 
 
-def mlp(widths: list[int], last_act: bool = True) -> nn.Sequential:
+def mlp(widths: list[int], last_act: bool = True, per_point: bool = False) -> nn.Sequential:
+    """Linear layers with LayerNorm + GELU between them; `per_point` MLPs (run on every point,
+    most of the network's cost) use plain ReLU, as PointNet does, at a third of the cost."""
     layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
         layers.append(nn.Linear(a, b))
         if last_act or i < len(widths) - 2:
-            layers.append(nn.LayerNorm(b))
-            layers.append(nn.GELU())
+            layers.extend([nn.ReLU()] if per_point else [nn.LayerNorm(b), nn.GELU()])
     return nn.Sequential(*layers)
 
 
@@ -75,7 +76,7 @@ class PointHead(nn.Module):
         super().__init__()
         self.point = nn.Linear(point_in, widths[0])
         self.frame = nn.Linear(frame_in, widths[0], bias=False)
-        self.rest = nn.Sequential(nn.LayerNorm(widths[0]), nn.GELU(), mlp([*widths, out], last_act=False))
+        self.rest = nn.Sequential(nn.ReLU(), mlp([*widths, out], last_act=False, per_point=True))
 
     def forward(self, point_feat: torch.Tensor, frame_feat: torch.Tensor) -> torch.Tensor:
         """point_feat B x T x N x c, frame_feat B x T x g -> B x T x N x out."""
@@ -100,13 +101,13 @@ class PointAlignedSkeletonTracker(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         c, g, hw = cfg.point_width, 2 * cfg.gru_width, list(cfg.head_widths)
-        self.point_mlp = mlp([3, 64, 128, c])
+        self.point_mlp = mlp([3, 64, 128, c], per_point=True)
         self.traj_mlp = mlp([3, 64, cfg.traj_width])
         self.gru = nn.GRU(c + cfg.traj_width, cfg.gru_width, batch_first=True, bidirectional=True)
         self.joint_head = mlp([g, *hw, NUM_JOINTS * 3], last_act=False)  # root-relative
         self.transl_head = mlp([g, *hw, 3], last_act=False)
         self.seg_head = PointHead(c, g, cfg.seg_widths, NUM_JOINTS + 1)
-        self.local = mlp([6, 64, cfg.local_width])
+        self.local = mlp([6, 64, cfg.local_width], per_point=True)
         self.offset_head = mlp([cfg.local_width + g, *hw, 3], last_act=False)
         self.register_buffer("adjacency", _neighbours())
 
@@ -237,12 +238,19 @@ class Sparkle(nn.Module):
         self.register_buffer("pelvis_template", body.j_template[0].clone())
         self.register_buffer("pelvis_dirs", body.j_shapedirs[0].clone())  # 3 x S
 
-    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> dict[str, torch.Tensor]:
+    def forward(self, points: torch.Tensor, mask: torch.Tensor, ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
+        """points B x T x N x 3 normalised, mask B x T x N. `ablate` switches parts off at inference
+        (the paper's Table 5): "offset" (PST's initial joints), "sae" (linear anchors J M_J2A),
+        "refine" (the swing-twist pose, mean shape)."""
         from sportcap.body.lbs import batch_rodrigues
         from sportcap.body.swing_twist import solve_pose
 
         out = self.pst(points, mask)
+        if "offset" in ablate:
+            out.update(joints=out["j_init"], transl=out["j_init"][:, :, 0])
         out.update(self.sae(out["point_feat"], out["joints"], out["joint_feat"], out["transl"]))
+        if "sae" in ablate:
+            out["anchors"] = out["a_init"]
         B, T = points.shape[:2]
         J, A = out["joints"].reshape(B * T, NUM_JOINTS, 3), out["anchors"].reshape(B * T, NUM_ANCHORS, 3)
         with torch.no_grad():  # analytic initialisation: no gradient through the solver
@@ -250,34 +258,49 @@ class Sparkle(nn.Module):
                                       self.rest_anchors.expand(B * T, -1, -1), self.layout, self.anchor_weights)
             R_init = batch_rodrigues(torch.cat([go, bp], 1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
         R, betas = self.solver(R_init, out["joints"], out["anchors"], out["transl"])
+        if "refine" in ablate:
+            R, betas = R_init, torch.zeros_like(betas)
         out.update(R_init=R_init, rotations=R, betas=betas)
         return out
 
 
-# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7.
-LOSS_WEIGHTS = {"joints": 1.0, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5, "pose": 1.0, "betas": 0.5}
+# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus
+# deep supervision of the PST's initial joints (ours: it speeds up a short CPU training).
+LOSS_WEIGHTS = {"joints": 1.0, "joints_init": 0.5, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5,
+                "pose": 1.0, "betas": 0.5}
+POSITION_UNIT_M = 0.1  # position losses in decimetres, so the paper's weights balance terms of like size
+
+
+def position_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Mean Euclidean distance of ... x 3 points, in POSITION_UNIT_M (the paper's L2 term, unsquared:
+    squared metres make the joint terms vanish beside the cross-entropies)."""
+    return (pred - target).norm(dim=-1).mean() / POSITION_UNIT_M
+
+
+def rotation_targets(batch: dict) -> torch.Tensor:
+    """B x T x 24 x 3 x 3 ground-truth local rotations of a batch."""
+    from sportcap.body.lbs import batch_rodrigues
+
+    B, T = batch["mask"].shape[:2]
+    return batch_rodrigues(torch.cat([batch["global_orient"], batch["body_pose"]], -1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
 
 
 def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
-    """The paper's losses on one batch of `sportcap.sim.samples` windows (all terms, unweighted)."""
-    from sportcap.body.lbs import batch_rodrigues
-
-    mse = nn.functional.mse_loss
+    """The paper's losses on one batch of `sportcap.sparkle.data` windows (all terms, unweighted)."""
     m = batch["mask"]
-    B, T = m.shape[:2]
+    ce = nn.functional.cross_entropy
     anchor_target = torch.where(batch["anchor"] >= 0, batch["anchor"], torch.full_like(batch["anchor"], NUM_ANCHORS))
-    R_gt = batch_rodrigues(torch.cat([batch["global_orient"], batch["body_pose"]], -1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
-    pelvis = batch["joints"][:, :, 0]
     return {
-        "joints": mse(out["joints"], batch["joints"]),
-        "parts": nn.functional.cross_entropy(out["part_logits"][m], batch["part"][m]) if m.any() else out["part_logits"].sum() * 0,
-        "transl": mse(out["transl"], pelvis),
-        "anchors": mse(out["anchors"], batch["anchors"]),
-        "anchor_parts": nn.functional.cross_entropy(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
-        "pose": mse(out["rotations"], R_gt),
-        "betas": mse(out["betas"], batch["betas"]),
+        "joints": position_loss(out["joints"], batch["joints"]),
+        "joints_init": position_loss(out["j_init"], batch["joints"]),
+        "parts": ce(out["part_logits"][m], batch["part"][m]) if m.any() else out["part_logits"].sum() * 0,
+        "transl": position_loss(out["transl"], batch["joints"][:, :, 0]),
+        "anchors": position_loss(out["anchors"], batch["anchors"]),
+        "anchor_parts": ce(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
+        "pose": nn.functional.mse_loss(out["rotations"], rotation_targets(batch)),
+        "betas": nn.functional.mse_loss(out["betas"], batch["betas"]),
     }
 
 
-def total_loss(parts: dict[str, torch.Tensor]) -> torch.Tensor:
-    return sum(LOSS_WEIGHTS[k] * v for k, v in parts.items())
+def total_loss(parts: dict[str, torch.Tensor], weights: dict[str, float] = LOSS_WEIGHTS) -> torch.Tensor:
+    return sum(weights.get(k, 1.0) * v for k, v in parts.items())

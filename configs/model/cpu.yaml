@@ -1,0 +1,33 @@
+# The shipped model: small enough to train on a laptop CPU in an hour and to run 25 players in
+# real time. `sportcap train --config configs/model/cpu.yaml --out DIR`.
+model:
+  point_width: 128
+  traj_width: 32
+  gru_width: 128
+  head_widths: [128, 64]
+  seg_widths: [64]
+  local_width: 64
+  anchor_width: 128
+  decoder_layers: 2
+  heads: 4
+  ff_width: 256
+  solver_width: 128
+  solver_layers: 1
+data:
+  window: 8
+  max_points: 512
+  distance_m: [5.0, 45.0]
+  sensor_height_m: [1.5, 8.0]
+  sensors: [os1-128-1024, os1-128-2048, os1-64-1024]
+  max_occluders: 3
+  max_views: 3
+  train_windows: 16000
+  val_windows: 800
+  shards: 2
+train:
+  seed: 0
+  batch: 16
+  lr: 0.001
+  steps: 3000
+  val_every: 500
+  threads: 1

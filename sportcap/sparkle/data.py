@@ -1,0 +1,130 @@
+"""Training data for Sparkle: simulated windows cached to disk once, augmented on every read.
+
+Simulating a window costs ~0.1 s of CPU (posing meshes, casting rays), a training step on it
+~5 ms, so the trainer does not simulate on the fly: `build` writes shards of windows (points
+farthest-point sampled to 256 and normalised, so float16 keeps millimetres) and `Windows` serves
+them with a fresh random rotation about the vertical and point dropout each time, which is exact
+for this data (a person seen from another azimuth) and multiplies the variety of a small cache.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sportcap.atomic import atomic_path, read_npz
+from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
+from sportcap.sim.samples import PersonWindows, SampleConfig
+from sportcap.sparkle.estimate import NUM_POINTS
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise
+
+DATA_VERSION = "sportcap-windows-1"
+KEYS_F16 = ("points",)
+KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance")
+KEYS_INT = ("part", "anchor", "occluders", "views", "sensor")
+
+
+class DataError(ValueError):
+    pass
+
+
+def build(cfg: SampleConfig, windows: int, path: str | os.PathLike, progress: bool = True) -> Path:
+    """Simulate `windows` samples of `cfg` into one .npz shard (atomic)."""
+    it = iter(PersonWindows(cfg))
+    cols: dict[str, list] = {k: [] for k in (*KEYS_F16, *KEYS_F32, *KEYS_INT, "mask")}
+    t0 = time.monotonic()
+    for i in range(windows):
+        s = next(it)
+        idx, valid = farthest_point_sample(s["points"], s["mask"], NUM_POINTS)
+        pts = gather_points(s["points"], idx)
+        pts, centre = normalise(pts[None], valid[None])
+        cols["points"].append(pts[0].numpy().astype(np.float16))
+        cols["mask"].append(valid.numpy())
+        cols["part"].append(np.where(valid, gather_points(s["part"], idx), -1).astype(np.int8))
+        cols["anchor"].append(np.where(valid, gather_points(s["anchor"], idx), -1).astype(np.int8))
+        c = centre[0].numpy()
+        cols["joints"].append(s["joints"].numpy() - c)
+        cols["anchors"].append(s["anchors"].numpy() - c)
+        for k in ("global_orient", "body_pose", "betas", "distance"):
+            cols[k].append(s[k].numpy())
+        for k in ("occluders", "views", "sensor"):
+            cols[k].append(s[k].numpy().astype(np.int16))
+        if progress and (i + 1) % 200 == 0:
+            rate = (i + 1) / (time.monotonic() - t0)
+            print(f"  {path}: {i + 1}/{windows} windows, {rate:.1f}/s, {(windows - i - 1) / rate / 60:.1f} min left", flush=True)
+    arrays = {k: np.stack(v) for k, v in cols.items()}
+    arrays["version"] = np.array(DATA_VERSION)
+    arrays["split"] = np.array(cfg.split)
+    arrays["seed"] = np.array(cfg.seed)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, **arrays)
+    return Path(path)
+
+
+def read(paths: list[str | os.PathLike]) -> dict[str, np.ndarray]:
+    """Concatenate shards; a foreign or mixed-split shard raises DataError naming it."""
+    if not paths:
+        raise DataError("no data shards given")
+    shards = [read_npz(p, DataError, "window shard") for p in paths]
+    for p, s in zip(paths, shards):
+        if str(s.get("version")) != DATA_VERSION:
+            raise DataError(f"{p}: not a {DATA_VERSION} shard (version {s.get('version')})")
+    splits = {str(s["split"]) for s in shards}
+    if len(splits) > 1:
+        raise DataError(f"{paths[0]}...: shards mix splits {sorted(splits)}")
+    return {k: np.concatenate([s[k] for s in shards]) for k in shards[0] if shards[0][k].ndim > 0}
+
+
+class Windows(torch.utils.data.Dataset):
+    """Cached windows as training batches (dicts of tensors, the keys `sparkle.model.losses` reads)."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], augment: bool, drop_max: float = 0.3):
+        self.a = arrays
+        self.augment = augment
+        self.drop_max = drop_max
+
+    def __len__(self) -> int:
+        return len(self.a["points"])
+
+    def batch(self, index: np.ndarray, rng: np.random.Generator | None = None) -> dict[str, torch.Tensor]:
+        """Windows `index` as one batch; with augment, a random yaw and point dropout per window."""
+        a, B = self.a, len(index)
+        f = lambda x: torch.from_numpy(np.ascontiguousarray(x)).float()  # noqa: E731
+        pts, J, A = f(a["points"][index]), f(a["joints"][index]), f(a["anchors"][index])
+        mask = torch.from_numpy(a["mask"][index])
+        go = f(a["global_orient"][index])
+        if self.augment:
+            yaw = torch.from_numpy(rng.uniform(-np.pi, np.pi, B)).float()
+            c, s = torch.cos(yaw), torch.sin(yaw)
+            Rz = torch.zeros(B, 3, 3)
+            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s, s, c, 1
+            rot = lambda x: torch.einsum("bij,b...j->b...i", Rz, x)  # noqa: E731
+            pts, J, A = rot(pts), rot(J), rot(A)
+            T = go.shape[1]
+            G = batch_rodrigues(go.reshape(-1, 3)).reshape(B, T, 3, 3)
+            go = matrix_to_axis_angle((Rz[:, None] @ G).reshape(-1, 3, 3)).reshape(B, T, 3)
+            drop = torch.from_numpy(rng.uniform(0, self.drop_max, (B, 1, 1))).float()
+            mask = mask & (torch.from_numpy(rng.random(mask.shape)).float() >= drop)
+            pts = pts * mask[..., None]
+        part = torch.from_numpy(a["part"][index].astype(np.int64))
+        anchor = torch.from_numpy(a["anchor"][index].astype(np.int64))
+        return {
+            "points": pts, "mask": mask, "part": part.clamp_min(0), "anchor": anchor, "joints": J, "anchors": A,
+            "global_orient": go, "body_pose": f(a["body_pose"][index]), "betas": f(a["betas"][index]),
+            "distance": f(a["distance"][index]), "occluders": torch.from_numpy(a["occluders"][index].astype(np.int64)),
+        }
+
+
+def sample_config(d: dict, split: str, seed: int) -> SampleConfig:
+    """SampleConfig from a config's `data` section (keys validated: an unknown key names itself)."""
+    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "extra"}
+    bad = sorted(set(d) - names - {"train_windows", "val_windows", "shards"})
+    if bad:
+        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | {'train_windows', 'val_windows', 'shards'}))})")
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+    return replace(SampleConfig(**kw), split=split, seed=seed)

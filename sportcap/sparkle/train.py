@@ -1,0 +1,196 @@
+"""`sportcap train`: simulate the window cache once, then train Sparkle (or the baseline) on it.
+
+Deterministic for a config and seed: batch composition and augmentation come from
+rng([seed, step]), so a resumed run draws what an uninterrupted one would have. The learning
+rate follows a cosine over the configured steps; validation runs every `val_every` steps on the
+held-out trials' windows and at the end. Outputs in DIR: data/ (shards), last.pt (resumable),
+model.pt (weights, config and meta: what `sportcap process --checkpoint` loads), log.jsonl.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sportcap.atomic import atomic_path
+from sportcap.body.model import BodyModel, load_body_model
+from sportcap.sim.config import Choice, ConfigError, Number, Optional, display_path, load_yaml
+from sportcap.sparkle import checkpoint, data
+from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
+from sportcap.sparkle.baseline import losses as baseline_losses
+from sportcap.sparkle.model import ModelConfig, Sparkle, losses, parameter_count, total_loss
+from sportcap.sparkle.points import trim
+from sportcap.sparkle.validate import evaluate
+
+_INT = Number(1, 1e9, integer=True)
+_WIDTHS = [Number(1, 1e6, integer=True)]
+SCHEMA = {
+    "kind": Optional(Choice(("sparkle", "direct")), "sparkle"),
+    "model": Optional({k: Optional(_WIDTHS if isinstance(v.default, tuple) else _INT) for k, v in
+                       {**ModelConfig.__dataclass_fields__, **BaselineConfig.__dataclass_fields__}.items()}, {}),
+    "data": {
+        "window": Optional(_INT, 8), "max_points": Optional(_INT, 512), "frame_rate_hz": Optional(Number(1, 100), 10.0),
+        "distance_m": Optional([Number(0.5, 300)], [5.0, 60.0]), "sensor_height_m": Optional([Number(0, 50)], [1.5, 8.0]),
+        "sensors": Optional([str], None), "max_occluders": Optional(Number(0, 3, integer=True), 3),
+        "max_views": Optional(Number(1, 8, integer=True), 3), "mirror": Optional(bool, True),
+        "train_windows": _INT, "val_windows": _INT, "shards": Optional(_INT, 1),
+    },
+    "train": {
+        "seed": Optional(Number(0, 2**31, integer=True), 0), "batch": Optional(_INT, 16), "lr": Optional(Number(1e-6, 1), 1e-3),
+        "steps": _INT, "val_every": Optional(_INT, 500), "checkpoint_every": Optional(_INT, 200),
+        "threads": Optional(_INT, 1), "warmup": Optional(Number(0, 1e9, integer=True), 200),
+    },
+}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    kind: str
+    model: dict
+    data: dict
+    train: dict
+    source: str
+
+    @staticmethod
+    def load(path: str | os.PathLike) -> "TrainConfig":
+        c = load_yaml(path, SCHEMA)
+        cls = ModelConfig if c["kind"] == "sparkle" else BaselineConfig
+        try:
+            cls.from_dict(c["model"])
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"{display_path(path)}: {e}") from None
+        data_cfg = {k: v for k, v in c["data"].items() if v is not None}
+        return TrainConfig(c["kind"], c["model"], data_cfg, c["train"], display_path(path))
+
+    def build_model(self, body_data) -> torch.nn.Module:
+        if self.kind == "sparkle":
+            return Sparkle(ModelConfig.from_dict(self.model), body_data)
+        return DirectRegression(BaselineConfig.from_dict(self.model), body_data)
+
+
+def shard_seed(seed: int, split: str, i: int) -> int:
+    return 1000 * seed + (500 if split == "val" else 0) + i
+
+
+def _build_shard(job):
+    d, split, seed, windows, path = job
+    torch.set_num_threads(1)
+    data.build(data.sample_config(d, split, seed), windows, path)
+    return path
+
+
+def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path]]:
+    """The cache's shards in data_dir, simulating the missing ones (one process per shard)."""
+    d, seed = cfg.data, cfg.train["seed"]
+    k = d.get("shards", 1)
+    jobs, paths = [], {"train": [], "val": []}
+    for split, total in (("train", d["train_windows"]), ("val", d["val_windows"])):
+        n = k if split == "train" else 1
+        for i in range(n):
+            p = data_dir / f"{split}_{i}.npz"
+            paths[split].append(p)
+            if not p.exists():
+                jobs.append((d, split, shard_seed(seed, split, i), math.ceil(total / n), p))
+    if jobs:
+        print(f"simulating {len(jobs)} data shard(s) into {data_dir} ...", flush=True)
+        with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as ex:
+            list(ex.map(_build_shard, jobs))
+    return paths["train"], paths["val"]
+
+
+def _lr(step: int, cfg: dict) -> float:
+    warm = cfg["warmup"]
+    if step < warm:
+        return cfg["lr"] * (step + 1) / warm
+    return cfg["lr"] * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warm) / max(1, cfg["steps"] - warm))))
+
+
+def _git_commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).parent).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike | None = None, resume: bool = True,
+          device: str | None = None, progress: bool = True) -> Path:
+    """Train to OUT/model.pt; the window cache is data_dir (default OUT/data), shared between runs
+    whose `data` sections agree (the baseline trains on Sparkle's cache)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t = cfg.train
+    torch.set_num_threads(t["threads"])
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    train_paths, val_paths = ensure_data(cfg, Path(data_dir) if data_dir else out / "data")
+    tr, va = data.Windows(data.read(train_paths), augment=True), data.Windows(data.read(val_paths), augment=False)
+    body_data = load_body_model().data
+    torch.manual_seed(t["seed"])
+    model = cfg.build_model(body_data).to(device)
+    opt = torch.optim.AdamW(model.parameters(), lr=t["lr"], weight_decay=1e-4)
+    step, history = 0, []
+    last = out / "last.pt"
+    if resume and last.exists():
+        obj = checkpoint.read(last, device)
+        model.load_state_dict(obj["state_dict"])
+        opt.load_state_dict(obj["train_state"]["optimizer"])
+        step, history = obj["train_state"]["step"], obj["train_state"]["history"]
+        print(f"resumed {display_path(last)} at step {step}", flush=True)
+    n_params = parameter_count(model)
+    print(f"{cfg.kind} model: {n_params:,} parameters; {len(tr)} train / {len(va)} val windows; {t['steps']} steps on {device}", flush=True)
+    body = BodyModel(body_data)
+    loss_fn = losses if cfg.kind == "sparkle" else baseline_losses
+    t0, step0, log = time.monotonic(), step, (out / "log.jsonl").open("a")
+    while step < t["steps"]:
+        model.train()
+        rng = np.random.default_rng([t["seed"], step])
+        b = tr.batch(rng.integers(0, len(tr), t["batch"]), rng)
+        b["points"], b["mask"], b["part"], b["anchor"] = trim(b["points"], b["mask"], b["part"], b["anchor"])
+        b = {k: v.to(device) for k, v in b.items()}
+        for g in opt.param_groups:
+            g["lr"] = _lr(step, t)
+        parts = loss_fn(model(b["points"], b["mask"]), b)
+        loss = total_loss(parts)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        opt.step()
+        step += 1
+        if step % 50 == 0:
+            log.write(json.dumps({"step": step, "loss": float(loss), **{k: float(v) for k, v in parts.items()}}) + "\n")
+            log.flush()
+            if progress:
+                rate = (step - step0) / (time.monotonic() - t0)
+                print(f"  step {step}/{t['steps']}  loss {float(loss):.3f}  {rate:.2f} steps/s  {(t['steps'] - step) / rate / 60:.1f} min left", flush=True)
+        if step % t["val_every"] == 0 or step == t["steps"]:
+            m = evaluate(model, va, body.to(device), vertices=False)
+            history.append({"step": step, **m})
+            log.write(json.dumps({"step": step, "val": m}) + "\n")
+            log.flush()
+            print(f"  val @ {step}: J Err(L) {m['sparkle_j_err_l']:.1f} mm  J Err(G) {m['sparkle_j_err_g']:.1f} mm  Ang Err {m['ang_err']:.1f} deg", flush=True)
+        if step % t["checkpoint_every"] == 0 or step == t["steps"]:
+            checkpoint.write(last, model, {"step": step}, {"optimizer": opt.state_dict(), "step": step, "history": history})
+    final = evaluate(model, va, body.to(device)) | {"within_30m": evaluate(model, va, body.to(device), max_distance_m=30.0)}
+    meta = {
+        "kind": cfg.kind, "config": cfg.source, "parameters": n_params, "steps": step, "window": cfg.data["window"],
+        "data_version": data.DATA_VERSION, "data": cfg.data, "train": t, "val": final, "history": history,
+        "device": device, "torch": str(torch.__version__), "commit": _git_commit(), "body_model": body_data.meta.get("name", ""),
+        "train_seconds_this_run": round(time.monotonic() - t0, 1),
+    }
+    path = checkpoint.write(out / "model.pt", model.cpu(), meta)
+    with atomic_path(out / "val.json") as tmp:
+        tmp.write_text(json.dumps(final, indent=1))
+    print(f"wrote {display_path(path)} (val J Err(L) {final['j_err_l']:.1f} mm, J Err(G) {final['j_err_g']:.1f} mm, "
+          f"Ang Err {final['ang_err']:.1f} deg; within 30 m: {final['within_30m']['j_err_l']:.1f} / "
+          f"{final['within_30m']['j_err_g']:.1f} mm, {final['within_30m']['ang_err']:.1f} deg)", flush=True)
+    return path
+

@@ -1,0 +1,82 @@
+"""Pose errors of a model on cached windows (validation during training, the ablation table).
+
+The paper's metrics: J Err and V Err (mm) root-relative ("L") and in the scene frame ("G"), and
+Ang Err (degrees, mean geodesic angle of the 24 local joint rotations). Windows are normalised
+(sparkle.data), so a scene-frame error is an error in window coordinates: the offset is exact.
+Joint and vertex errors here are of the final SMPL body (the rotations and shape posed by the body
+model, pelvis at the predicted pelvis), as a user of the SMPL output sees them; `sparkle_j_err_*`
+are the network's joints themselves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sportcap.body.lbs import matrix_to_axis_angle, rotation_angle_deg
+from sportcap.body.model import BodyModel
+from sportcap.sparkle.data import Windows
+from sportcap.sparkle.model import NUM_JOINTS, Sparkle
+from sportcap.sparkle.points import trim
+
+
+def _posed(body: BodyModel, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor):
+    """R B x T x 24 x 3 x 3, betas B x 10, pelvis B x T x 3 -> joints B T 24 3, vertices B T V 3."""
+    B, T = R.shape[:2]
+    aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B * T, NUM_JOINTS * 3)
+    out = body(aa[:, :3], aa[:, 3:], betas.repeat_interleave(T, 0))
+    shift = pelvis.reshape(B * T, 1, 3) - out.joints[:, :1]
+    return (out.joints + shift).reshape(B, T, NUM_JOINTS, 3), (out.vertices + shift).reshape(B, T, -1, 3)
+
+
+def _errors(j, jg, v, vg) -> dict[str, torch.Tensor]:
+    """Per person-frame errors (B x T), metres, of joints / vertices against ground truth."""
+    rel = lambda x, root: x - root[:, :, :1]  # noqa: E731
+    return {
+        "j_err_l": (rel(j, j) - rel(jg, jg)).norm(dim=-1).mean(-1),
+        "j_err_g": (j - jg).norm(dim=-1).mean(-1),
+        "v_err_l": (rel(v, j) - rel(vg, jg)).norm(dim=-1).mean(-1),
+        "v_err_g": (v - vg).norm(dim=-1).mean(-1),
+    }
+
+
+@torch.no_grad()
+def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: frozenset = frozenset(),
+             max_distance_m: float | None = None, batch: int = 16, vertices: bool = True) -> dict[str, float]:
+    """Mean errors (mm, degrees) over the windows (optionally those with the person within
+    max_distance_m of the first sensor). Deterministic: no augmentation."""
+    model.eval()
+    idx = np.arange(len(windows))
+    if max_distance_m is not None:
+        idx = idx[windows.a["distance"] <= max_distance_m]
+    sums: dict[str, float] = {}
+    n = 0
+    for s in range(0, len(idx), batch):
+        b = windows.batch(idx[s:s + batch])
+        pts, mask = trim(b["points"], b["mask"])
+        out = model(pts, mask, ablate) if isinstance(model, Sparkle) else model(pts, mask)
+        B, T = mask.shape[:2]
+        pose_gt = torch.cat([b["global_orient"], b["body_pose"]], -1)
+        pelvis_gt = b["joints"][:, :, 0]
+        if vertices:
+            j, v = _posed(body, out["rotations"], out["betas"], out["transl"])
+            _, vg = _posed(body, _rot(pose_gt), b["betas"], pelvis_gt)
+            e = _errors(j, b["joints"], v, vg)
+        else:
+            e = {}
+        e["sparkle_j_err_l"] = ((out["joints"] - out["joints"][:, :, :1]) - (b["joints"] - b["joints"][:, :, :1])).norm(dim=-1).mean(-1)
+        e["sparkle_j_err_g"] = (out["joints"] - b["joints"]).norm(dim=-1).mean(-1)
+        aa = matrix_to_axis_angle(out["rotations"].reshape(-1, 3, 3)).reshape(B * T, -1)
+        e["ang_err"] = rotation_angle_deg(aa, pose_gt.reshape(B * T, -1)).reshape(B, T, NUM_JOINTS).mean(-1)
+        for k, x in e.items():
+            sums[k] = sums.get(k, 0.0) + float(x.sum())
+        n += B * T
+    scale = {k: (1.0 if k == "ang_err" else 1000.0) for k in sums}
+    return {k: sums[k] / max(n, 1) * scale[k] for k in sums} | {"person_frames": n}
+
+
+def _rot(pose: torch.Tensor) -> torch.Tensor:
+    from sportcap.body.lbs import batch_rodrigues
+
+    B, T = pose.shape[:2]
+    return batch_rodrigues(pose.reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)

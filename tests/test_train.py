@@ -1,0 +1,110 @@
+"""Sparkle's training data, augmentation, trainer and checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from sportcap.body.model import load_body_model
+from sportcap.sim.config import ConfigError
+from sportcap.sparkle import checkpoint, data
+from sportcap.sparkle.points import farthest_point_sample, normalise
+from sportcap.sparkle.train import TrainConfig, train
+
+TINY = """
+kind: {kind}
+model: {model}
+data: {{window: 3, max_points: 64, distance_m: [6.0, 12.0], sensors: [os1-128-1024], max_occluders: 1,
+        max_views: 2, train_windows: 4, val_windows: 2, shards: 1}}
+train: {{seed: 3, batch: 2, lr: 0.001, steps: {steps}, val_every: 2, checkpoint_every: 2, warmup: 1}}
+"""
+SMALL = "{point_width: 16, traj_width: 8, gru_width: 16, head_widths: [16], seg_widths: [16], local_width: 8, anchor_width: 16, heads: 2, ff_width: 16, solver_width: 16}"
+
+
+def _config(tmp_path, kind="sparkle", steps=3, model=SMALL):
+    p = tmp_path / f"{kind}_{steps}.yaml"
+    p.write_text(TINY.format(kind=kind, model=model if kind == "sparkle" else "{point_width: 16, gru_width: 8, head_widths: [16]}", steps=steps))
+    return TrainConfig.load(p)
+
+
+def test_fps_picks_spread_points_and_pads_short_rows():
+    pts = torch.tensor([[[0.0, 0, 0], [0.01, 0, 0], [1, 0, 0], [0, 1, 0], [0.02, 0, 0]]])
+    mask = torch.ones(1, 5, dtype=torch.bool)
+    idx, valid = farthest_point_sample(pts, mask, 3)
+    assert sorted(idx[0].tolist()) == [0, 2, 3] and valid.all()
+    mask[0, 3:] = False
+    idx, valid = farthest_point_sample(pts, mask, 4)
+    assert valid[0].tolist() == [True, True, True, False]
+    assert set(idx[0, :3].tolist()) == {0, 1, 2}
+
+
+def test_normalise_centres_on_the_ground_and_keeps_height():
+    pts = torch.tensor([[[[10.0, 5, 1], [12, 7, 2], [99, 99, 99]]]])
+    mask = torch.tensor([[[True, True, False]]])
+    n, c = normalise(pts, mask)
+    assert torch.allclose(c, torch.tensor([[11.0, 6, 0]]))
+    assert torch.allclose(n[0, 0, :2], torch.tensor([[-1.0, -1, 1], [1, 1, 2]])) and (n[0, 0, 2] == 0).all()
+
+
+@pytest.fixture(scope="module")
+def shard(tmp_path_factory):
+    cfg = data.sample_config({"window": 3, "max_points": 64, "distance_m": [6.0, 12.0], "sensors": ["os1-128-1024"]}, "train", 1)
+    return data.build(cfg, 3, tmp_path_factory.mktemp("shard") / "train_0.npz", progress=False)
+
+
+def test_augmented_windows_keep_smpl_and_joints_consistent(shard):
+    """A random yaw must rotate points, joints and global orientation together: posing the body
+    from the augmented parameters gives the augmented joints (up to the pelvis position)."""
+    w = data.Windows(data.read([shard]), augment=True, drop_max=0.0)
+    b = w.batch(np.arange(3), np.random.default_rng(0))
+    body = load_body_model()
+    B, T = b["joints"].shape[:2]
+    out = body(b["global_orient"].reshape(-1, 3), b["body_pose"].reshape(-1, 69), b["betas"].repeat_interleave(T, 0))
+    rel = lambda j: j - j[..., :1, :]  # noqa: E731
+    err = (rel(out.joints.reshape(B, T, 24, 3)) - rel(b["joints"])).norm(dim=-1)
+    assert float(err.max()) < 2e-3
+    plain = data.Windows(data.read([shard]), augment=False).batch(np.arange(3))
+    assert not torch.allclose(plain["joints"], b["joints"])
+
+
+def test_read_refuses_a_foreign_shard(tmp_path):
+    p = tmp_path / "x.npz"
+    np.savez(p, points=np.zeros(3))
+    with pytest.raises(data.DataError, match="x.npz"):
+        data.read([p])
+
+
+def test_config_errors_name_the_key(tmp_path):
+    p = tmp_path / "bad.yaml"
+    p.write_text(TINY.format(kind="sparkle", model="{point_widht: 16}", steps=2))
+    with pytest.raises(ConfigError, match="point_widht"):
+        TrainConfig.load(p)
+
+
+def test_train_writes_a_loadable_checkpoint_resumes_and_is_deterministic(tmp_path):
+    cfg = _config(tmp_path, steps=2)
+    a = train(cfg, tmp_path / "a", progress=False)
+    model, meta = checkpoint.load(a)
+    assert meta["window"] == 3 and meta["steps"] == 2 and np.isfinite(meta["val"]["j_err_l"])
+    # the same config and seed from scratch: the same weights; resuming to 3 steps = 3 steps straight
+    b = train(cfg, tmp_path / "b", data_dir=tmp_path / "a" / "data", progress=False)
+    sa, sb = checkpoint.read(a)["state_dict"], checkpoint.read(b)["state_dict"]
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    longer = _config(tmp_path, steps=3)
+    resumed = checkpoint.read(train(longer, tmp_path / "a", progress=False))["state_dict"]
+    straight = checkpoint.read(train(longer, tmp_path / "c", data_dir=tmp_path / "a" / "data", progress=False))["state_dict"]
+    assert all(torch.allclose(resumed[k], straight[k], atol=1e-6) for k in resumed)
+
+
+def test_baseline_trains_on_the_same_cache(tmp_path):
+    cfg = _config(tmp_path, kind="direct", steps=2)
+    model, meta = checkpoint.load(train(cfg, tmp_path / "d", progress=False))
+    assert meta["kind"] == "direct" and type(model).__name__ == "DirectRegression"
+
+
+def test_checkpoint_errors_name_the_file(tmp_path):
+    bad = tmp_path / "junk.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(checkpoint.CheckpointError, match="junk.pt"):
+        checkpoint.load(bad)
+    with pytest.raises(checkpoint.CheckpointError, match="no such"):
+        checkpoint.load(tmp_path / "missing.pt")
