@@ -1,7 +1,9 @@
-"""`sportcap process`: a recorded multi-LiDAR log to tracks, tables, a rerun recording and a Foxglove MCAP.
+"""`sportcap process`: a recorded multi-LiDAR log to tracks, bodies, tables, a rerun recording and a Foxglove MCAP.
 
-ingest (frames) -> detect (player candidates) -> track (identities) -> export (writers), one frame
-at a time, so memory stays flat however long the log.
+ingest (frames) -> detect (player candidates) -> track (identities) -> pose (Sparkle per track,
+sportcap.sparkle.capture) -> export (writers), one frame at a time, so memory stays flat however
+long the log. The pose stage holds frames back until their window is complete (a few frames), so
+the writers see every frame a little later, in order.
 """
 
 from __future__ import annotations
@@ -19,16 +21,43 @@ import yaml
 from sportcap.atomic import atomic_path
 from sportcap.detect import Detector, DetectorConfig
 from sportcap.export import FrameResult
+from sportcap.export.bodies import BodiesWriter
 from sportcap.export.foxglove_mcap import FoxgloveWriter
 from sportcap.export.rerun_log import RerunWriter
 from sportcap.export.tables import MotWriter, TracksCsvWriter
 from sportcap.formats import lidar_mcap
 from sportcap.ingest import frames, read_calibration
-from sportcap.sim.config import find_config
+from sportcap.sim.config import Number, Optional, find_config, validate
 from sportcap.sim.venue import load_venue
+from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
 from sportcap.track import Tracker, TrackerConfig
 
 DEFAULT_CONFIG = "default"
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    """The pose stage (configs/pipeline/default.yaml documents each key); checkpoint None: the default."""
+
+    enabled: bool = True
+    checkpoint: str | None = None
+    stride: int = 0
+    max_points: int = 256
+    temporal: bool = True
+    accel_weight: float = 0.1
+
+    @property
+    def checkpoint_path(self) -> Path:
+        from sportcap.sparkle.checkpoint import DEFAULT_CHECKPOINT
+
+        return Path(self.checkpoint) if self.checkpoint else DEFAULT_CHECKPOINT
+
+
+_POSE_SCHEMA = {
+    "enabled": Optional(bool), "checkpoint": Optional(str), "stride": Optional(Number(0, 1000, integer=True)),
+    "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
+    "accel_weight": Optional(Number(0.0, 1e6)),
+}
 
 
 @dataclass(frozen=True)
@@ -36,8 +65,10 @@ class PipelineConfig:
     venue: str = "football"
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    pose: PoseConfig = field(default_factory=PoseConfig)
     rrd: bool = True
     result_mcap: bool = True
+    meshes: bool = False  # body meshes in session.rrd (about 160 kB a body a frame)
 
     @staticmethod
     def load(path: str | os.PathLike | None = None) -> "PipelineConfig":
@@ -50,20 +81,22 @@ class PipelineConfig:
                 raise ValueError(f"{file}: not valid YAML ({str(e).splitlines()[0]})") from None
         if not isinstance(doc, dict):
             raise ValueError(f"{file}: expected a mapping of sections, got {type(doc).__name__}")
-        known = {"venue", "detector", "tracker", "outputs"}
+        known = {"venue", "detector", "tracker", "pose", "outputs"}
         for key in doc:
             if key not in known:
                 raise ValueError(f"{file}: unknown key {key!r} (known: {', '.join(sorted(known))})")
         outputs = doc.get("outputs") or {}
         for key, value in outputs.items():
-            if key not in ("rrd", "result_mcap") or not isinstance(value, bool):
-                raise ValueError(f"{file}: outputs.{key}: expected rrd / result_mcap: true or false")
+            if key not in ("rrd", "result_mcap", "meshes") or not isinstance(value, bool):
+                raise ValueError(f"{file}: outputs.{key}: expected rrd / result_mcap / meshes: true or false")
         return PipelineConfig(
             venue=str(doc.get("venue", "football")),
             detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
             tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
+            pose=PoseConfig(**validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
             rrd=outputs.get("rrd", True),
             result_mcap=outputs.get("result_mcap", True),
+            meshes=outputs.get("meshes", False),
         )
 
 
@@ -74,10 +107,24 @@ class Timings:
     ingest: float = 0.0
     detect: float = 0.0
     track: float = 0.0
+    pose: float = 0.0
     export: float = 0.0
 
     def per_frame_ms(self, n: int) -> dict[str, float]:
         return {k: round(v / max(n, 1) * 1000, 3) for k, v in vars(self).items()}
+
+
+def load_pose_model(config: PoseConfig):
+    """(model, meta) of the pose stage's checkpoint; a missing one is a one-line ValueError."""
+    from sportcap.sparkle import checkpoint
+
+    path = config.checkpoint_path
+    if not path.is_file():
+        raise ValueError(f"{path}: no Sparkle checkpoint (pass --checkpoint PATH, or --no-pose to track without body capture)")
+    model, meta = checkpoint.load(path)
+    if not isinstance(meta.get("window"), int) or meta["window"] < 1:
+        raise ValueError(f"{path}: the checkpoint's meta has no window length (\"window\": frames)")
+    return model, meta
 
 
 def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConfig, calibration: str | None = None, progress: bool = True) -> dict:
@@ -85,6 +132,17 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     from tqdm import tqdm
 
     log, out = Path(log), Path(out)
+    capture = pose_info = body_model = None
+    if config.pose.enabled:
+        model, meta = load_pose_model(config.pose)
+        pc = config.pose
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight))
+        pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
+                     "stride": capture.config.step, "temporal": pc.temporal}
+        if config.meshes:
+            from sportcap.body.model import load_body_model
+
+            body_model = load_body_model()
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
     poses = read_calibration(calibration) if calibration else lidar_mcap.read_poses(log)
@@ -92,9 +150,11 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     detector = Detector(venue, config.detector)
     tracker = Tracker(config.tracker)
     writers = [TracksCsvWriter(out / "tracks.csv"), MotWriter(out / "tracks_mot.txt")]
+    if capture is not None:
+        writers.append(BodiesWriter(out / "bodies.npz"))
     if config.rrd:
         outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
-        writers.append(RerunWriter(out / "session.rrd", static_points=None, venue_outline=outline))
+        writers.append(RerunWriter(out / "session.rrd", static_points=None, venue_outline=outline, body_model=body_model))
     if config.result_mcap:
         writers.append(FoxgloveWriter(out / "result.mcap", {k: (p.translation, p.rotation) for k, p in poses.items()}))
     t = Timings()
@@ -103,6 +163,14 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     first_stamp = last_stamp = None
     t_start = time.perf_counter()
     bar = tqdm(unit="frame", desc="processing", disable=not progress)
+
+    def write(results: list[FrameResult]) -> None:
+        t0 = time.perf_counter()
+        for result in results:
+            for w in writers:
+                w.write(result)
+        t.export += time.perf_counter() - t0
+
     with ExitStack() as stack:  # on an error every writer drops its temporary file
         for w in writers:
             stack.enter_context(w)
@@ -115,13 +183,18 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             tracks = tracker.update(det.detections)
             t3 = time.perf_counter()
             result = _result(n, frame.observed_ns, det, tracks)
-            for w in writers:
-                w.write(result)
+            if capture is not None:
+                times = np.concatenate([s.time_ns for s in frame.scans])[det.moving_index] if frame.scans else np.zeros(0, np.int64)
+                points = track_points(frame.observed_ns, times, det.moving_points, det.point_cluster, tracks)
+                done = capture.push(result, points)
+            else:
+                done = [result]
             t4 = time.perf_counter()
+            write(done)
             t.ingest += t1 - t0
             t.detect += t2 - t1
             t.track += t3 - t2
-            t.export += t4 - t3
+            t.pose += t4 - t3
             n += 1
             n_points += frame.num_points
             ids.update(int(i) for i in result.track_ids)
@@ -129,6 +202,11 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             last_stamp = frame.observed_ns
             bar.update(1)
             t0 = time.perf_counter()
+        if capture is not None:
+            t3 = time.perf_counter()
+            done = capture.flush()
+            t.pose += time.perf_counter() - t3
+            write(done)
     bar.close()
     wall = time.perf_counter() - t_start
     summary = {
@@ -136,6 +214,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         "seconds": round(wall, 3), "frames_per_s": round(n / wall, 2) if wall > 0 else None,
         "per_stage_ms": t.per_frame_ms(n), "first_stamp_ns": first_stamp,
         "last_stamp_ns": last_stamp, "warnings": warnings, "damaged": any(_is_damage(w) for w in warnings),
+        "pose": pose_info,
         "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
     }
     with atomic_path(out / "summary.json") as tmp:

@@ -2,6 +2,7 @@
 stock readers, nothing left behind on an exception, flat memory over a long run."""
 
 import contextlib
+import dataclasses
 import os
 import resource
 import shutil
@@ -10,7 +11,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from sportcap.export import FrameResult, MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
+from sportcap.export import Bodies, FrameResult, MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
+from sportcap.export.bodies import BodiesFormatError, BodiesWriter, read_bodies
 
 rr = pytest.importorskip("rerun")
 pytest.importorskip("foxglove")
@@ -192,7 +194,8 @@ def test_mcap_reads_back(frames, outputs):
 @pytest.mark.parametrize("make", [
     lambda p: TracksCsvWriter(p / "tracks.csv"), lambda p: MotWriter(p / "mot.txt"),
     lambda p: RerunWriter(p / "session.rrd", None, OUTLINE), lambda p: FoxgloveWriter(p / "result.mcap", SENSORS),
-], ids=["csv", "mot", "rrd", "mcap"])
+    lambda p: BodiesWriter(p / "bodies.npz"),
+], ids=["csv", "mot", "rrd", "mcap", "bodies"])
 def test_exception_leaves_no_file(make, tmp_path):
     with pytest.raises(RuntimeError), make(tmp_path) as w:
         for r in synthetic(3, n_points=100):
@@ -290,3 +293,76 @@ def test_rerun_forgets_gone_tracks(tmp_path):
             w.write(r)
         live = 10 * (2 * 10 // 5 + 1)  # ids seen in the last 2 s (20 frames)
         assert len(w._trails) <= live and len(w._styled) <= live and len(w._skeletons) == 10
+
+
+def with_bodies(results, nan_track=None):
+    """The frames with bodies standing at each track's position (seeded by frame and id); the
+    track `nan_track` has NaN rows (the network had no points of it)."""
+    for r in results:
+        k = len(r.track_ids)
+        rng = np.random.default_rng(r.frame)
+        skel = np.asarray(r.skeletons if r.skeletons is not None else np.zeros((k, 24, 3)) + r.position[:, None], np.float32)
+        rows = {n: rng.normal(0, 0.1, (k, *shape)).astype(np.float32) for n, shape in Bodies.SHAPES.items()}
+        rows["betas"] = (r.track_ids[:, None] * np.ones((1, 10))).astype(np.float32) + r.frame / 100
+        rows["transl"] = (r.position - [0, 0, 0.8]).astype(np.float32)
+        bad = r.track_ids == nan_track
+        skel[bad] = np.nan
+        for a in rows.values():
+            a[bad] = np.nan
+        yield dataclasses.replace(r, skeletons=skel, bodies=Bodies(**rows))
+
+
+def test_bodies_round_trip(tmp_path):
+    frames = list(with_bodies(synthetic(12, n_tracks=3, n_points=30, id_period=5), nan_track=5))
+    frames[7] = dataclasses.replace(frames[7], skeletons=None, bodies=None)  # a frame without pose
+    with BodiesWriter(tmp_path / "bodies.npz") as w:
+        for r in frames:
+            w.write(r)
+    assert os.listdir(tmp_path) == ["bodies.npz"]  # spool and scratch files gone
+    d = read_bodies(tmp_path / "bodies.npz")
+    assert d["track_ids"].tolist() == list(range(1, 10)) and d["timestamps_ns"].tolist() == [r.stamp_ns for r in frames]
+    K, T = 9, 12
+    assert d["joints"].shape == (K, T, 24, 3) and d["anchors"].shape == (K, T, 32, 3) and d["betas"].shape == (K, 10)
+    assert d["body_pose"].shape == (K, T, 69) and d["joint_confidence"].shape == (K, T, 24)
+    for r in frames:
+        for row, tid in enumerate(r.track_ids.tolist()):
+            got = d["joints"][tid - 1, r.frame]
+            if r.bodies is None:
+                assert np.isnan(got).all()
+            else:
+                np.testing.assert_array_equal(got, r.skeletons[row])
+                np.testing.assert_array_equal(d["body_pose"][tid - 1, r.frame], r.bodies.body_pose[row])
+    assert np.isnan(d["transl"][0, 5:]).all() and np.isfinite(d["transl"][0, :5]).all()  # id 1: frames 0-4 only
+    np.testing.assert_allclose(d["betas"][0], 1 + 4 / 100)  # the track's last row
+    assert np.isnan(d["betas"][4]).all()  # id 5: never estimated
+
+
+def test_bodies_bad_files(tmp_path):
+    junk = tmp_path / "bodies.npz"
+    junk.write_text("no zip")
+    with pytest.raises(BodiesFormatError, match="bodies.npz"):
+        read_bodies(junk)
+    with open(junk, "wb") as f:
+        np.savez(f, track_ids=np.arange(2), timestamps_ns=np.arange(3))
+    with pytest.raises(BodiesFormatError, match="missing"):
+        read_bodies(junk)
+    with BodiesWriter(tmp_path / "b.npz") as w:
+        a, b = with_bodies(synthetic(2, n_points=10))
+        w.write(b)
+        with pytest.raises(ValueError, match="not after"):
+            w.write(a)
+
+
+def test_rrd_meshes_and_nan_skeletons(body, tmp_path):
+    frames = list(with_bodies(synthetic(4, n_tracks=3, n_points=30, skeleton_every=1), nan_track=2))
+    with RerunWriter(tmp_path / "s.rrd", body_model=body) as w, FoxgloveWriter(tmp_path / "r.mcap") as m:
+        for r in frames:
+            w.write(r)
+            m.write(r)
+    rows: dict[tuple[str, bool], int] = {}
+    for chunk in rr.chunk.RrdReader(tmp_path / "s.rrd").store().stream():
+        key = (chunk.entity_path, chunk.is_static)
+        rows[key] = rows.get(key, 0) + chunk.num_rows
+    for tid in (1, 3):
+        assert rows.get((f"/players/{tid}/mesh", False)) == 4 and rows.get((f"/players/{tid}/mesh", True)) == 1
+    assert ("/players/2/skeleton", False) not in rows and ("/players/2/mesh", False) not in rows  # NaN: not drawn

@@ -9,7 +9,11 @@ import pytest
 
 from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
 from sportcap.ingest import group
+from sportcap.export.bodies import read_bodies
+from sportcap.export.tables import read_tracks_csv
 from sportcap.sim.session import SimConfig, simulate
+from sportcap.sparkle import checkpoint
+from sportcap.sparkle.model import ModelConfig, Sparkle
 
 
 @pytest.fixture(scope="module")
@@ -19,31 +23,63 @@ def session(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def tiny_checkpoint(body, tmp_path_factory):
+    """A random-weight Sparkle (the trained one is not needed to test the plumbing)."""
+    import torch
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)
+    return checkpoint.write(tmp_path_factory.mktemp("ckpt") / "tiny.pt", Sparkle(cfg, body.data), meta={"window": 8})
+
+
 def _process(log, out, *extra):
     return subprocess.run([sys.executable, "-m", "sportcap.cli", "process", str(log), "--out", str(out), "--quiet", *extra], capture_output=True, text=True)
 
 
-def test_process_writes_every_output_and_tracks_the_players(session, tmp_path):
-    r = _process(session / "session.mcap", tmp_path)
+def test_process_writes_every_output_and_tracks_the_players(session, tiny_checkpoint, tmp_path):
+    r = _process(session / "session.mcap", tmp_path, "--checkpoint", str(tiny_checkpoint))
     assert r.returncode == 0, r.stderr
-    for name in ("tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json"):
+    for name in ("tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json", "bodies.npz"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert not list(tmp_path.glob(".*"))
     header = (tmp_path / "tracks.csv").read_text().splitlines()[0].split(",")
     assert header[:13] == ["frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy", "length", "width", "height", "n_points", "confidence"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["frames"] == 30 and 5 <= summary["tracks"] <= 9 and not summary["damaged"]
-    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "export"}
+    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export"}
+    assert summary["pose"]["checkpoint"] == str(tiny_checkpoint) and summary["pose"]["meta"] == {"window": 8}
+    # bodies.npz: a row per track of tracks.csv, a column per frame, NaN where the track was not reported
+    bodies, rows = read_bodies(tmp_path / "bodies.npz"), read_tracks_csv(tmp_path / "tracks.csv")
+    assert bodies["track_ids"].tolist() == sorted(set(rows["track_id"].tolist()))
+    assert len(bodies["timestamps_ns"]) == 30 and bodies["joints"].shape == (len(bodies["track_ids"]), 30, 24, 3)
+    present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
+    k = np.searchsorted(bodies["track_ids"], rows["track_id"])
+    assert present[k, rows["frame"]].all() and present.sum() == len(rows["frame"])
+    # the pelvis near the tracked position (a random network: within a couple of metres)
+    pelvis = bodies["joints"][k, rows["frame"], 0, :2]
+    assert np.median(np.linalg.norm(pelvis - np.column_stack([rows["x"], rows["y"]]), axis=1)) < 2.0
     ev = subprocess.run([sys.executable, "-m", "sportcap.cli", "eval", "--gt", str(session / "gt.npz"), "--pred", str(tmp_path / "tracks.csv"), "--json"], capture_output=True, text=True)
     scores = json.loads(ev.stdout)
     assert scores["mota"] > 0.8 and scores["idf1"] > 0.8, scores  # 3 s, including the tracks' confirmation
+
+
+def test_without_pose_and_without_a_checkpoint(session, tmp_path):
+    missing = tmp_path / "nothere.pt"
+    r = _process(session / "session.mcap", tmp_path / "a", "--checkpoint", str(missing))
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "nothere.pt" in r.stderr and "--no-pose" in r.stderr
+    assert not (tmp_path / "a").exists()
+    r = _process(session / "session.mcap", tmp_path / "b", "--no-pose")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert summary["pose"] is None and "bodies.npz" not in summary["outputs"] and not (tmp_path / "b" / "bodies.npz").exists()
 
 
 def test_truncated_log_is_processed_up_to_the_damage(session, tmp_path):
     data = (session / "session.mcap").read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.6)])
-    r = _process(cut, tmp_path / "out")
+    r = _process(cut, tmp_path / "out", "--no-pose")
     assert r.returncode == 1
     assert "cut.mcap" in r.stderr and "truncated" in r.stderr
     rows = (tmp_path / "out" / "tracks.csv").read_text().splitlines()
@@ -53,11 +89,11 @@ def test_truncated_log_is_processed_up_to_the_damage(session, tmp_path):
 def test_not_a_log_and_bad_config(session, tmp_path):
     junk = tmp_path / "junk.mcap"
     junk.write_text("hello")
-    r = _process(junk, tmp_path / "o")
+    r = _process(junk, tmp_path / "o", "--no-pose")
     assert r.returncode == 1 and "junk.mcap" in r.stderr
     cfg = tmp_path / "p.yaml"
     cfg.write_text("tracker:\n  min_hitz: 3\n")
-    r = _process(session / "session.mcap", tmp_path / "o2", "--config", str(cfg))
+    r = _process(session / "session.mcap", tmp_path / "o2", "--config", str(cfg), "--no-pose")
     assert r.returncode == 1 and "min_hitz" in r.stderr and "p.yaml" in r.stderr
 
 
@@ -90,7 +126,7 @@ def test_nan_points_are_dropped_and_reported(tmp_path):
     with LidarMcapWriter(log, [_pose("a")]) as w:
         for k in range(5):
             w.write(_sweep("a", k * 100_000_000, nan=3 if k == 2 else 0))
-    r = _process(log, tmp_path / "out")
+    r = _process(log, tmp_path / "out", "--no-pose")
     assert r.returncode == 0, r.stderr
     assert "non-finite" in r.stderr
 

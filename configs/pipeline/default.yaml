@@ -1,5 +1,6 @@
 # sportcap process: the default pipeline. Sections: venue (a name in configs/venues or a YAML),
-# detector (sportcap.detect.DetectorConfig), tracker (sportcap.track.TrackerConfig), outputs.
+# detector (sportcap.detect.DetectorConfig), tracker (sportcap.track.TrackerConfig), pose
+# (Sparkle body capture per track, sportcap.sparkle.capture), outputs.
 # Unknown keys and wrong types are errors that name the key. The detector and tracker defaults
 # and what each setting means are documented in configs/pipeline/detector.yaml and tracker.yaml;
 # a section here only needs the keys it changes.
@@ -7,6 +8,20 @@ venue: football
 outputs:
   rrd: true          # session.rrd for rerun
   result_mcap: true  # result.mcap for Foxglove
+  meshes: false      # body meshes in session.rrd: about 160 kB a body a frame (10 s of 22 players: 350 MB)
+pose:
+  # Sparkle on every confirmed track's points; writes bodies.npz and skeletons in both viewers.
+  # checkpoint: path/to/sparkle.pt   # default sportcap/sparkle/assets/sparkle_cpu.pt
+  enabled: true
+  # Frames between network windows (0: half the checkpoint's window); each frame's result comes
+  # from the window it is most central in, so frames leave the stage up to a window later.
+  stride: 0
+  # Points per track and frame given to the network (farthest point sampled beyond).
+  max_points: 256
+  # The temporal step after the network: each window's joints smoothed (acceleration weight, in
+  # units of a fully confident joint's position term) and its bone lengths made constant.
+  temporal: true
+  accel_weight: 0.1
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
   z_min_m: -0.3

@@ -5,7 +5,8 @@ memory flat however long the session:
 
 - `tables.TracksCsvWriter` (`tracks.csv`) and `tables.MotWriter` (MOTChallenge-3D text);
 - `rerun_log.RerunWriter` (`session.rrd`, with its viewer layout, for the Rerun viewer);
-- `foxglove_mcap.FoxgloveWriter` (`result.mcap`, foxglove schemas, for Foxglove).
+- `foxglove_mcap.FoxgloveWriter` (`result.mcap`, foxglove schemas, for Foxglove);
+- `bodies.BodiesWriter` (`bodies.npz`, the captured bodies keyed by track, WorldPose-style).
 
 Every writer is a context manager that writes under a hidden temporary name in the target's folder
 and renames it onto the target only on a clean `close()`; an exception inside `with` removes it, so
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sportcap.body.skeleton import NUM_JOINTS, PARENTS
+from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS, PARENTS
 
 # (23, 2) SMPL parent-child joint pairs: the bones drawn by both viewers.
 SKELETON_PAIRS = np.array([(p, c) for c, p in enumerate(PARENTS.tolist()) if p >= 0], dtype=np.int32)
@@ -50,6 +51,22 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
+class Bodies:
+    """One frame's captured bodies, a row per track of the frame (K), venue frame, SMPL format
+    (the joints are FrameResult.skeletons); NaN rows for a track the network had no points of."""
+
+    anchors: np.ndarray           # (K, 32, 3)
+    global_orient: np.ndarray     # (K, 3) axis-angle
+    body_pose: np.ndarray         # (K, 69)
+    betas: np.ndarray             # (K, 10)
+    transl: np.ndarray            # (K, 3): pelvis = rest pelvis(betas) + transl
+    joint_confidence: np.ndarray  # (K, 24) in [0, 1]
+
+    SHAPES = {"anchors": (NUM_ANCHORS, 3), "global_orient": (3,), "body_pose": (3 * (NUM_JOINTS - 1),),
+              "betas": (NUM_BETAS,), "transl": (3,), "joint_confidence": (NUM_JOINTS,)}
+
+
+@dataclass(frozen=True, eq=False)
 class FrameResult:
     """One frame of pipeline output, in the venue frame (metres, z up, ground at z = 0).
 
@@ -66,7 +83,8 @@ class FrameResult:
     size: np.ndarray           # (K, 3) length, width, height
     n_points: np.ndarray       # (K,) int
     confidence: np.ndarray     # (K,)
-    skeletons: np.ndarray | None = None   # (K, 24, 3) joints per track (later: Sparkle), None for now
+    skeletons: np.ndarray | None = None   # (K, 24, 3) Sparkle joints per track (NaN rows: none), None without pose
+    bodies: Bodies | None = None          # the rest of the captured bodies, with skeletons
 
     def __post_init__(self):
         m, k = len(self.moving_points), len(self.track_ids)
@@ -76,8 +94,11 @@ class FrameResult:
         }
         if self.skeletons is not None:
             expected["skeletons"] = (k, NUM_JOINTS, 3)
+        if self.bodies is not None:
+            expected.update({f"bodies.{n}": (k, *tail) for n, tail in Bodies.SHAPES.items()})
         for name, shape in expected.items():
-            got = np.shape(getattr(self, name))
+            obj, _, attr = name.rpartition(".")
+            got = np.shape(getattr(self.bodies if obj else self, attr))
             # An empty frame may come as np.zeros(0) for any field.
             if got != shape and not (got == (0,) and shape[0] == 0):
                 raise ValueError(f"frame {self.frame}: {name} has shape {got}, expected {shape}")
@@ -148,7 +169,8 @@ class AtomicFileWriter:
 
 from sportcap.export.tables import MotWriter, TracksCsvWriter, read_mot, read_tracks_csv  # noqa: E402
 
-_LAZY = {"RerunWriter": "sportcap.export.rerun_log", "FoxgloveWriter": "sportcap.export.foxglove_mcap"}
+_LAZY = {"RerunWriter": "sportcap.export.rerun_log", "FoxgloveWriter": "sportcap.export.foxglove_mcap",
+         "BodiesWriter": "sportcap.export.bodies"}
 
 
 def __getattr__(name):
@@ -160,6 +182,6 @@ def __getattr__(name):
 
 
 __all__ = [
-    "NUM_JOINTS", "SKELETON_PAIRS", "FoxgloveWriter", "FrameResult", "MotWriter", "RerunWriter",
+    "NUM_JOINTS", "SKELETON_PAIRS", "Bodies", "BodiesWriter", "FoxgloveWriter", "FrameResult", "MotWriter", "RerunWriter",
     "TracksCsvWriter", "read_mot", "read_tracks_csv", "track_colors",
 ]

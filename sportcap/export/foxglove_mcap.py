@@ -6,7 +6,7 @@ Topics, all in frame "venue", log time = message time = the frame's stamp_ns:
   (-1: no track), 16 bytes a point;
 - `/tracks` foxglove.SceneUpdate: one SceneEntity per confirmed track, id "<track id>", with a
   box standing on the ground, a "#<id>" label above it and, when the frame has skeletons, a
-  LINE_LIST of SMPL's 23 bones; a fixed colour per id; entities expire after `lifetime_s`, so a
+  LINE_LIST of SMPL's 23 bones (none for a NaN skeleton); a fixed colour per id; entities expire after `lifetime_s`, so a
   lost track's box goes without an explicit deletion;
 - `/tf` foxglove.FrameTransform: venue -> sensor for each sensor, once, at the first frame's stamp.
 
@@ -133,7 +133,8 @@ class FoxgloveWriter(AtomicFileWriter):
         size = np.asarray(result.size, dtype=np.float64).reshape(-1, 3).tolist()
         bones = [None] * len(ids)
         if result.skeletons is not None:
-            bones = np.asarray(result.skeletons, dtype=np.float64).reshape(-1, NUM_JOINTS, 3).tolist()
+            joints = np.asarray(result.skeletons, dtype=np.float64).reshape(-1, NUM_JOINTS, 3)
+            bones = [j.tolist() if np.isfinite(j).all() else None for j in joints]
         out = []
         for tid, (r, g, b), (x, y, _), (ln, wd, ht), joints in zip(ids.tolist(), rgb, pos, size, bones):
             lines = None

@@ -11,8 +11,12 @@ network. Open it with `rerun session.rrd`. Entities (venue frame, z up):
 - `tracks/boxes`: one box per confirmed track, labelled "#<id>", a fixed colour per id;
 - `tracks/trails`: the last `trail_s` seconds of each current track's ground position;
 - `players/<id>/skeleton`: SMPL's 24 joints as keypoints, bones drawn from the static
-  AnnotationContext on `players`; cleared when the track has no skeleton. Rerun keeps about 8 kB
-  of memory for every entity ever logged, so this grows with the number of distinct track ids;
+  AnnotationContext on `players`; cleared when the track has no skeleton (or a NaN one). Rerun
+  keeps about 8 kB of memory for every entity ever logged, so this grows with the number of
+  distinct track ids;
+- `players/<id>/mesh` (only with a `body_model`): the body mesh posed by the frame's SMPL
+  parameters, its own entity so the viewer's blueprint panel shows or hides it per player. About
+  160 kB a body a frame in the file (13k vertices): for short sessions;
 - `stats/num_tracks`: the number of confirmed tracks, plotted in the time-series view.
 
 Timelines: `frame` (the frame index) and `time`, a timestamp when stamps are Unix-epoch
@@ -68,6 +72,7 @@ class RerunWriter(AtomicFileWriter):
 
     static_points: (N, 3) background cloud, logged once; pass it downsampled (a few 10k points).
     venue_outline: (N, 2 | 3) polyline, or a sequence of them, of the venue's lines (z = 0 for 2D).
+    body_model: a sportcap BodyModel to draw each frame's `bodies` as meshes with (None: no meshes).
     max_moving_points: per-frame cap; more moving points are thinned by a regular stride (None:
         keep all). trail_s: trail length in seconds. recording_id: default a random UUID.
 
@@ -86,11 +91,14 @@ class RerunWriter(AtomicFileWriter):
         recording_id: str | None = None,
         max_moving_points: int | None = 2000,
         trail_s: float = 2.0,
+        body_model=None,
     ):
         if max_moving_points is not None and max_moving_points < 1:
             raise ValueError(f"max_moving_points must be positive or None, not {max_moving_points}")
         super().__init__(path)
         self._max_points = max_moving_points
+        self._body = body_model
+        self._faces = body_model.faces.numpy().astype(np.uint32) if body_model is not None else None
         self._trail_ns = int(trail_s * 1e9)
         self._trails: dict[int, deque] = {}  # track id -> (stamp_ns, x, y), oldest first
         self._skeletons: set[int] = set()    # players whose skeleton entity currently shows
@@ -168,7 +176,7 @@ class RerunWriter(AtomicFileWriter):
         rec.log("tracks/trails", rr.LineStrips3D.from_fields(
             strips=self._trail_strips(int(result.stamp_ns), ids, pos), colors=colors))
         rec.log("stats/num_tracks", rr.Scalars(len(ids)))
-        self._log_skeletons(ids, colors, result.skeletons)
+        self._log_players(ids, colors, result)
         self._frames += 1
         if self._frames % _FLUSH_EVERY_FRAMES == 0:
             rec.flush(timeout_sec=0)  # start the flush, don't wait for it
@@ -195,23 +203,51 @@ class RerunWriter(AtomicFileWriter):
             strip[len(t):, :2] = t[-1]
         return out
 
-    def _log_skeletons(self, ids: np.ndarray, colors: np.ndarray, skeletons: np.ndarray | None) -> None:
+    def _log_players(self, ids: np.ndarray, colors: np.ndarray, result: FrameResult) -> None:
+        """Skeletons (and meshes) of the tracks that have finite joints; the others are cleared."""
         rec = self._rec
         shown = set()
-        if skeletons is not None:
-            joints = np.asarray(skeletons, dtype=np.float32).reshape(-1, NUM_JOINTS, 3)
-            for tid, color, j in zip(ids.tolist(), colors.tolist(), joints):
-                path = f"players/{tid}/skeleton"
+        if result.skeletons is not None:
+            joints = np.asarray(result.skeletons, dtype=np.float32).reshape(-1, NUM_JOINTS, 3)
+            ok = np.isfinite(joints).all(axis=(1, 2))
+            verts = self._meshes(result, ok)
+            for tid, color, j, v in zip(ids[ok].tolist(), colors[ok].tolist(), joints[ok], verts):
+                path = f"players/{tid}"
                 if tid not in self._styled:
-                    rec.log(path, rr.Points3D.from_fields(keypoint_ids=_KEYPOINT_IDS, class_ids=_SKELETON_CLASS,
-                                                          colors=np.uint32(color), radii=0.04), static=True)
+                    rec.log(f"{path}/skeleton", rr.Points3D.from_fields(keypoint_ids=_KEYPOINT_IDS, class_ids=_SKELETON_CLASS,
+                                                                       colors=np.uint32(color), radii=0.04), static=True)
+                    if self._faces is not None:
+                        rec.log(f"{path}/mesh", rr.Mesh3D.from_fields(triangle_indices=self._faces,
+                                                                     albedo_factor=np.uint32(color)), static=True)
                     self._styled.add(tid)
-                rec.log(path, rr.Points3D.from_fields(positions=j))
+                rec.log(f"{path}/skeleton", rr.Points3D.from_fields(positions=j))
+                if v is not None:
+                    rec.log(f"{path}/mesh", rr.Mesh3D.from_fields(vertex_positions=v))
                 shown.add(tid)
         # Latest-at semantics would keep a vanished player's last pose on screen.
         for tid in self._skeletons - shown:
             rec.log(f"players/{tid}/skeleton", rr.Clear(recursive=False))
+            if self._faces is not None:
+                rec.log(f"players/{tid}/mesh", rr.Clear(recursive=False))
         self._skeletons = shown
+
+    def _meshes(self, result: FrameResult, ok: np.ndarray) -> list:
+        """(V, 3) float32 posed vertices of the rows `ok` with finite bodies (None per row without)."""
+        n = int(ok.sum())
+        if self._body is None or result.bodies is None or not n:
+            return [None] * n
+        import torch
+
+        b = result.bodies
+        params = [np.asarray(a, np.float32)[ok] for a in (b.global_orient, b.body_pose, b.betas, b.transl)]
+        good = np.all([np.isfinite(a).all(axis=1) for a in params], axis=0)
+        out: list = [None] * n
+        if good.any():
+            with torch.no_grad():
+                v = self._body(*(torch.from_numpy(a[good]) for a in params)).vertices.numpy()
+            for i, vi in zip(np.flatnonzero(good), v):
+                out[i] = vi
+        return out
 
     def _finish(self) -> None:
         self._rec.flush()

@@ -1,0 +1,201 @@
+"""Per-track body capture, streaming: the tracked players' points through Sparkle, frame by frame.
+
+Each frame, `track_points` takes the moving points of every track matched in it (the detector's
+`point_cluster` and the track's `detection`) and moves each point to the frame's time along the
+track's velocity from its own time: the four sensors are not synchronised, and a frame's points
+span about 180 ms, in which a sprinter moves 1.6 m.
+
+`Capture` keeps the last T frames (T = the checkpoint's window) and, every S frames (the stride,
+T/2 by default), runs the network once on a batch of windows, one per track of the frames it
+finishes. Frame f's result comes from the window in which f is most central: blocks of S frames
+[bS, bS + S) are finished by the window [bS - (T - S)/2, bS - (T - S)/2 + T), so a frame leaves
+at most T - (T - S)/2 frames after it arrived. A track's frames without points (before it was
+born, lost, or past the log's end) are masked. Optionally the temporal step
+(sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths.
+
+Memory holds the window's frames and one running shape estimate per track id seen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS
+from sportcap.export import Bodies, FrameResult
+from sportcap.sparkle import temporal
+from sportcap.sparkle.estimate import NUM_POINTS, estimate
+from sportcap.sparkle.points import farthest_point_sample, gather_points
+
+
+@dataclass(frozen=True)
+class CaptureConfig:
+    """window: frames per network window (the checkpoint's meta "window"); stride: frames between
+    windows (0: window // 2); max_points: points per track and frame the network gets (farthest
+    point sampled beyond); temporal: run the temporal step, with its acceleration weight."""
+
+    window: int = 8
+    stride: int = 0
+    max_points: int = NUM_POINTS
+    temporal: bool = True
+    accel_weight: float = 0.1
+
+    def __post_init__(self):
+        if self.window < 1:
+            raise ValueError(f"capture: window must be at least 1, got {self.window}")
+        if not 0 <= self.stride <= self.window:
+            raise ValueError(f"capture: stride must be in [0, window = {self.window}], got {self.stride}")
+        if self.max_points < 1 or self.accel_weight < 0:
+            raise ValueError("capture: max_points must be positive and accel_weight not negative")
+
+    @property
+    def step(self) -> int:
+        return self.stride or max(1, self.window // 2)
+
+
+def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_cluster: np.ndarray,
+                 tracks) -> dict[int, np.ndarray]:
+    """Each matched track's points at the frame's time.
+
+    times_ns (M,) int64 and moving_points (M, 3) of the frame's moving points, point_cluster (M,)
+    their detection (-1: none); tracks: TrackState-like (track_id, detection, velocity (2,) m/s).
+    Returns {track id: (n, 3) float32 venue frame}, each point moved by velocity x (stamp - its time).
+    """
+    out = {}
+    for t in tracks:
+        if t.detection < 0:
+            continue
+        sel = np.flatnonzero(point_cluster == t.detection)
+        p = moving_points[sel].astype(np.float64)
+        p[:, :2] += ((int(stamp_ns) - times_ns[sel]) * 1e-9)[:, None] * np.asarray(t.velocity, np.float64)[None, :2]
+        out[int(t.track_id)] = p.astype(np.float32)
+    return out
+
+
+class Capture:
+    """Streams FrameResults through the model: `push` each frame (with `track_points`), write what
+    it returns; `flush` at the end returns the rest. Results come back in order, each with
+    `skeletons` and `bodies` set (NaN rows for tracks the network had no points of)."""
+
+    def __init__(self, model: torch.nn.Module, config: CaptureConfig):
+        self.model, self.config = model, config
+        self._frames: deque[tuple[FrameResult, dict[int, np.ndarray]]] = deque()
+        self._first = 0  # index of the first frame in the buffer
+        self._block = 0  # next block of `step` frames to finish
+        self._betas: dict[int, tuple[np.ndarray, int]] = {}  # track id -> (sum of window betas, windows)
+        self.forward_calls = 0
+
+    @property
+    def _lead(self) -> int:
+        return (self.config.window - self.config.step) // 2
+
+    def push(self, result: FrameResult, points: dict[int, np.ndarray]) -> list[FrameResult]:
+        """Add the next frame; returns the frames whose windows are now complete (maybe none)."""
+        self._frames.append((result, points))
+        out = []
+        while self._first + len(self._frames) >= self._window_start(self._block) + self.config.window:
+            out += self._finish_block()
+        return out
+
+    def flush(self) -> list[FrameResult]:
+        """The frames still waiting for their window (run with the missing future masked)."""
+        out = []
+        while self._block * self.config.step < self._first + len(self._frames):
+            out += self._finish_block()
+        return out
+
+    def _window_start(self, block: int) -> int:
+        return block * self.config.step - self._lead
+
+    def _finish_block(self) -> list[FrameResult]:
+        S, T = self.config.step, self.config.window
+        start = self._window_start(self._block)
+        frames = [self._frame(i) for i in range(start, start + T)]
+        block = [i - start for i in range(self._block * S, self._block * S + S) if frames[i - start] is not None]
+        ids = sorted({int(t) for i in block for t in frames[i][0].track_ids})
+        ids = [t for t in ids if any(f is not None and t in f[1] for f in frames)]
+        est = self._run(ids, [f[1] if f is not None else {} for f in frames]) if ids else None
+        row = {t: k for k, t in enumerate(ids)}
+        out = [_attach(frames[i][0], row, est, i) for i in block]
+        self._block += 1
+        while self._frames and self._first < self._window_start(self._block):
+            self._frames.popleft()
+            self._first += 1
+        return out
+
+    def _frame(self, i: int):
+        j = i - self._first
+        return self._frames[j] if 0 <= j < len(self._frames) else None
+
+    def _run(self, ids: list[int], window: list[dict[int, np.ndarray]]) -> dict[str, np.ndarray]:
+        """One forward call for the windows of `ids`: arrays B x T x ... (see BodyEstimate)."""
+        cfg = self.config
+        pts, mask = _pack(ids, window, cfg.max_points)
+        est = estimate(self.model, torch.from_numpy(pts), torch.from_numpy(mask))
+        self.forward_calls += 1
+        joints, transl = est.joints.astype(np.float64), est.transl.astype(np.float64)
+        if cfg.temporal:
+            smoothed = temporal.smooth(joints, est.joint_confidence, cfg.accel_weight)
+            transl = transl + (smoothed[:, :, 0] - joints[:, :, 0])
+            joints = smoothed
+        # one shape per track: the running mean of its windows' betas, transl moved to match it
+        betas = np.empty_like(est.betas)
+        for k, t in enumerate(ids):
+            total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
+            self._betas[t] = (total + est.betas[k], n + 1)
+            betas[k] = self._betas[t][0] / (n + 1)
+        transl = transl + (_rest_pelvis(self.model, est.betas) - _rest_pelvis(self.model, betas))[:, None]
+        return {"joints": joints, "anchors": est.anchors, "global_orient": est.global_orient, "body_pose": est.body_pose,
+                "betas": betas, "transl": transl, "joint_confidence": est.joint_confidence}
+
+
+def _rest_pelvis(model, betas: np.ndarray) -> np.ndarray:
+    """B x 10 betas -> B x 3 rest pelvis of the network's body model (as estimate computes transl)."""
+    tmpl, dirs = model.pelvis_template.double().numpy(), model.pelvis_dirs.double().numpy()
+    return tmpl + betas.astype(np.float64) @ dirs[:, : betas.shape[1]].T
+
+
+def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """B x T x N x 3 float32 points (valid first in every row, N <= max_points) and B x T x N mask;
+    rows with more than max_points points are farthest point sampled (one batched call)."""
+    B, T = len(ids), len(window)
+    rows = [[w.get(t, np.zeros((0, 3), np.float32)) for w in window] for t in ids]
+    counts = np.array([[len(r) for r in row] for row in rows]).reshape(B, T)
+    n = max(1, min(int(counts.max(initial=0)), max_points))
+    pts = np.zeros((B, T, n, 3), np.float32)
+    mask = np.zeros((B, T, n), bool)
+    big = [(b, t) for b in range(B) for t in range(T) if counts[b, t] > max_points]
+    for b in range(B):
+        for t in range(T):
+            if counts[b, t] <= max_points:
+                pts[b, t, : counts[b, t]] = rows[b][t]
+                mask[b, t, : counts[b, t]] = True
+    if big:
+        m = max(counts[b, t] for b, t in big)
+        src = np.zeros((len(big), m, 3), np.float32)
+        valid = np.zeros((len(big), m), bool)
+        for i, (b, t) in enumerate(big):
+            src[i, : counts[b, t]], valid[i, : counts[b, t]] = rows[b][t], True
+        idx, _ = farthest_point_sample(torch.from_numpy(src), torch.from_numpy(valid), max_points)
+        picked = gather_points(torch.from_numpy(src), idx).numpy()
+        for i, (b, t) in enumerate(big):
+            pts[b, t], mask[b, t] = picked[i], True
+    return pts, mask
+
+
+def _attach(result: FrameResult, row: dict[int, int], est: dict[str, np.ndarray] | None, t: int) -> FrameResult:
+    """The frame with its tracks' rows of window frame t (NaN for tracks not estimated)."""
+    K = len(result.track_ids)
+    shapes = {"joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "anchors"}}
+    arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in shapes.items()}
+    for i, tid in enumerate(np.asarray(result.track_ids).tolist()):
+        k = row.get(int(tid))
+        if k is not None and est is not None:
+            for name, a in arrays.items():
+                a[i] = est[name][k] if name == "betas" else est[name][k, t]
+    joints = arrays.pop("joints")
+    return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))

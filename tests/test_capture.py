@@ -1,0 +1,161 @@
+"""Per-track capture (streaming windows through a random-weight Sparkle) and the temporal step."""
+
+import numpy as np
+import pytest
+import torch
+
+from sportcap.body.skeleton import PARENTS
+from sportcap.export import FrameResult
+from sportcap.motion import library
+from sportcap.sparkle import checkpoint
+from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
+from sportcap.sparkle.estimate import estimate
+from sportcap.sparkle.model import ModelConfig, Sparkle
+from sportcap.sparkle.temporal import bone_lengths, smooth
+
+SMALL = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)
+
+
+@pytest.fixture(scope="module")
+def model(body, tmp_path_factory):
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
+    checkpoint.write(path, Sparkle(SMALL, body.data), meta={"window": 8})
+    m, meta = checkpoint.load(path)
+    assert meta["window"] == 8
+    return m
+
+
+def _clip_joints(body, frames=8, step=3):
+    """A real running clip at 10 Hz (the library is at 30): frames x 24 x 3 joints."""
+    c = next(c for c in library.read() if "run_jog" in c.tags and c.frames >= frames * step)
+    idx = np.arange(frames) * step
+    f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    with torch.no_grad():
+        out = body(f(c.global_orient[idx]), f(c.body_pose[idx]), f(np.repeat(c.betas[None], frames, 0)), f(c.transl[idx]))
+    return out.joints.numpy().astype(np.float64)
+
+
+def _bones(j):
+    return np.linalg.norm(j[..., 1:, :] - j[..., PARENTS[1:], :], axis=-1)
+
+
+def test_temporal_keeps_bones_constant_and_denoises(body):
+    clean = _clip_joints(body)
+    noisy = clean + np.random.default_rng(0).normal(0, 0.03, clean.shape)
+    conf = np.ones(clean.shape[:2])
+    out = smooth(noisy, conf, accel_weight=0.1)
+    assert out.shape == clean.shape
+    assert np.ptp(_bones(out), axis=0).max() < 1e-9  # every bone one length over the window
+    assert np.allclose(_bones(out)[0], bone_lengths(noisy, conf))
+    err = lambda j: np.linalg.norm(j - clean, axis=-1).mean()  # noqa: E731
+    assert err(out) < 0.9 * err(noisy), (err(out), err(noisy))
+    # batched over people: the same per person
+    both = smooth(np.stack([noisy, clean]), np.stack([conf, conf]), accel_weight=0.1)
+    assert np.allclose(both[0], out)
+
+
+def test_temporal_fills_an_unseen_joint_from_its_neighbours_in_time(body):
+    clean = _clip_joints(body)
+    bad = clean.copy()
+    bad[4, 20] += [0.6, 0.0, 0.0]  # a wrist 60 cm off in one frame...
+    conf = np.ones(clean.shape[:2])
+    conf[4, 20] = 0.0  # ...that the network was not sure of
+    out = smooth(bad, conf, accel_weight=0.1)
+    assert np.linalg.norm(out[4, 20] - clean[4, 20]) < 0.2
+    # the bone median ignores the unconfident frame
+    assert np.allclose(bone_lengths(bad, conf), bone_lengths(clean, conf), atol=0.02)
+
+
+def test_track_points_moves_each_point_to_the_frame_time():
+    class T:
+        track_id, detection, velocity = 7, 1, np.array([2.0, -1.0])
+
+    class Lost:
+        track_id, detection, velocity = 8, -1, np.array([0.0, 0.0])
+
+    pts = np.array([[1.0, 1.0, 1.0], [5.0, 5.0, 1.0], [2.0, 2.0, 0.5]], np.float32)
+    times = np.array([900_000_000, 0, 1_100_000_000], np.int64)
+    out = track_points(1_000_000_000, times, pts, np.array([1, 0, 1]), [T(), Lost()])
+    assert set(out) == {7}
+    assert np.allclose(out[7], [[1.2, 0.9, 1.0], [1.8, 2.1, 0.5]], atol=1e-6)
+
+
+def _frames(n=21, seed=0):
+    """(FrameResult, points) of three players: 1 throughout, 2 from frame 5 to 12, 3 from frame 15;
+    player 1 has no points in frames 8-9 (reported by the tracker, seen by no sensor)."""
+    rng = np.random.default_rng(seed)
+    alive = {1: range(0, n), 2: range(5, 13), 3: range(15, n)}
+    for f in range(n):
+        ids = [t for t, r in alive.items() if f in r]
+        pos = np.array([[10.0 * t + 0.3 * f, 5.0, 1.8] for t in ids]).reshape(-1, 3)
+        points = {t: (p + rng.normal(0, 0.2, (40 + 10 * t, 3)) * [1, 1, 0.5] - [0, 0, 0.9]).astype(np.float32)
+                  for t, p in zip(ids, pos) if not (t == 1 and f in (8, 9))}
+        k = len(ids)
+        result = FrameResult(frame=f, stamp_ns=f * 100_000_000, moving_points=np.zeros((0, 3), np.float32),
+                             point_track=np.zeros(0, np.int32), track_ids=np.array(ids, np.int64), position=pos,
+                             velocity=np.zeros((k, 2)), size=np.ones((k, 3)), n_points=np.full(k, 40), confidence=np.ones(k))
+        yield result, points
+
+
+def _run(model, cfg, frames):
+    cap = Capture(model, cfg)
+    out, most_pending = [], 0
+    for i, (r, p) in enumerate(frames):
+        out += cap.push(r, p)
+        most_pending = max(most_pending, i + 1 - len(out))
+    return out + cap.flush(), most_pending, cap
+
+
+def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model):
+    cfg = CaptureConfig(window=8, temporal=True)
+    out, pending, cap = _run(model, cfg, _frames())
+    assert [r.frame for r in out] == list(range(21))
+    assert pending <= 8 - (8 - 4) // 2  # at most T - (T - S) / 2 frames held back
+    assert cap.forward_calls == 6  # blocks of 4 frames: one batched forward each
+    for r in out:
+        k = len(r.track_ids)
+        assert r.skeletons.shape == (k, 24, 3) and r.bodies.betas.shape == (k, 10) and r.bodies.body_pose.shape == (k, 69)
+        assert np.isfinite(r.skeletons).all()  # every reported track had points in its window
+    # the joints land near the player (a random network, but the window is centred on the points)
+    r = out[10]
+    assert np.all(np.abs(r.skeletons[:, :, 0].mean(1) - r.position[:, 0]) < 5.0)
+    # one betas per track: the running mean, the same in every row of a frame's track
+    assert np.allclose(out[2].bodies.betas[0], out[1].bodies.betas[0])
+
+
+def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(model):
+    cfg = CaptureConfig(window=8, temporal=False)
+    a, _, _ = _run(model, cfg, _frames())
+    b, _, _ = _run(model, cfg, _frames())
+    for x, y in zip(a, b):
+        assert np.array_equal(x.skeletons, y.skeletons, equal_nan=True)
+    # block 1 (frames 4-7) comes from the window of frames 2-9; track 2 is born at frame 5
+    frames = list(_frames())
+    window = [frames[i][1] for i in range(2, 10)]
+    pts, mask = _pack([1, 2], window, 256)
+    est = estimate(model, torch.from_numpy(pts), torch.from_numpy(mask))
+    for f in (4, 5, 6, 7):
+        r = a[f]
+        for row, tid in enumerate(r.track_ids.tolist()):
+            assert np.allclose(r.skeletons[row], est.joints[tid - 1, f - 2], atol=1e-5), (f, tid)
+
+
+def test_a_track_without_points_in_its_window_is_nan(model):
+    frames = list(_frames())
+    for r, p in frames[:10]:  # track 2 is reported from frame 5 but no sensor saw it before frame 10
+        p.pop(2, None)
+    out, _, _ = _run(model, CaptureConfig(window=8), frames)
+    r = out[6]
+    row = r.track_ids.tolist().index(2)
+    assert np.isnan(r.skeletons[row]).all() and np.isnan(r.bodies.transl[row]).all()
+    assert np.isfinite(np.delete(r.skeletons, row, 0)).all()
+
+
+def test_pack_samples_big_rows_and_keeps_valid_points_first():
+    rng = np.random.default_rng(1)
+    window = [{1: rng.normal(size=(500, 3)).astype(np.float32), 2: rng.normal(size=(3, 3)).astype(np.float32)}, {}]
+    pts, mask = _pack([1, 2], window, 64)
+    assert pts.shape == (2, 2, 64, 3) and mask[0, 0].all() and not mask[0, 1].any()
+    assert mask[1, 0].sum() == 3 and mask[1, 0, :3].all()
+    assert len(np.unique(pts[0, 0], axis=0)) == 64  # distinct points picked
