@@ -22,13 +22,22 @@ def test_samples_are_consistent():
         assert ((s["part"] >= 0) & (s["part"] <= BACKGROUND)).all()
         assert (s["anchor"][on] >= 0).all() and (s["anchor"][on] < 32).all() and (s["anchor"][~on] == -1).all()
         assert 5.0 <= float(s["distance"]) <= 60.0
-        if on.any():
-            # a point labelled with part j is near that part of the person: within 0.5 m of joint j
+        if on.sum() >= 30:  # (a few points can all lie mid-thigh, 0.4 m from the hip joint they follow)
+            # a point labelled with part j is near that part of the person: within 0.8 m of joint j
             t, i = torch.nonzero(on, as_tuple=True)
             d = (s["points"][t, i] - s["joints"][t, s["part"][t, i]]).norm(dim=-1)
             assert float(d.median()) < 0.3 and float(d.max()) < 0.8
         assert not s["points"][~m].any()  # padding is zero
         assert torch.isfinite(s["points"]).all() and torch.isfinite(s["body_pose"]).all()
+
+
+def test_more_views_see_more_of_the_person():
+    kw = dict(seed=2, window=2, max_occluders=0, distance_m=(20.0, 20.0), sensors=("os1-64-1024",))
+    one = _take(PersonWindows(SampleConfig(max_views=1, **kw)), 4)
+    three = [s for s in _take(PersonWindows(SampleConfig(max_views=3, **kw)), 12) if int(s["views"]) == 3]
+    assert three and all(int(s["views"]) == 1 for s in one)
+    on = lambda s: int((s["mask"] & (s["part"] < BACKGROUND)).sum())  # noqa: E731
+    assert np.mean([on(s) for s in three]) > 1.5 * np.mean([on(s) for s in one])
 
 
 def test_same_seed_same_samples_and_distance_spread():
