@@ -109,6 +109,12 @@ def _eval(args) -> int:
     return main_eval(args.rest)
 
 
+def _eval_pose(args) -> int:
+    from sportcap.evaluate.pose import main_eval_pose
+
+    return main_eval_pose(args.rest)
+
+
 def _bench_tracking(args) -> int:
     from sportcap.bench import bench_tracking
 
@@ -141,7 +147,7 @@ def _simulate(args) -> int:
     cfg = SimConfig(
         venue=args.venue, sensors=args.sensors or _default_rig(args.venue), players=args.players,
         duration_s=args.duration, seed=args.seed, scenario=args.scenario or _default_scenario(args.venue),
-        motions=args.motions, sim_rate_hz=args.sim_rate,
+        motions=args.motions, motion_split=args.motion_split, sim_rate_hz=args.sim_rate,
     )
     if cfg.players < 1:
         raise ValueError(f"--players must be at least 1, got {cfg.players}")
@@ -201,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
     s.add_argument("--scenario", choices=("open", "corner", "basketball"), default=None, help="kind of play (default: open, or basketball)")
     s.add_argument("--motions", default=None, help="motion library .npz or folder of BVH / DeepMimic files (default: built-in)")
+    s.add_argument("--motion-split", choices=("train", "val"), default=None,
+                   help="only motion clips whose trial is in Sparkle's train or val split (val: motion never trained on)")
     s.add_argument("--sim-rate", type=float, default=50.0, help="body pose samples per second within sweeps (default 50)")
     s.add_argument("--out", required=True, type=Path, help="output folder")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -219,6 +227,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="score tracks against ground truth (MOTA, IDF1, HOTA); `sportcap eval --help`", add_help=False)
     ev.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     ev.set_defaults(func=_eval)
+
+    ep = sub.add_parser("eval-pose", help="score captured bodies against ground truth (J/V Err, Ang Err by distance and occlusion); `sportcap eval-pose --help`", add_help=False)
+    ep.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    ep.set_defaults(func=_eval_pose)
 
     rf = sub.add_parser("render-frame", help="draw one frame of a simulated session (bird's-eye and side view) to PNG")
     rf.add_argument("session", help="folder written by `sportcap simulate`")
@@ -280,6 +292,8 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["eval"]:  # its own parser (argparse cannot pass "--help" through a subcommand)
         return _eval(argparse.Namespace(rest=argv[1:]))
+    if argv[:1] == ["eval-pose"]:
+        return _eval_pose(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -28,6 +28,7 @@ from sportcap.motion import library
 from sportcap.sim.animate import BodyMotion, animate, clip_features, select_clips
 from sportcap.sim.play import simulate_play
 from sportcap.sim.raycast import Hits, Raycaster
+from sportcap.sim.samples import split_of
 from sportcap.sim.sensors import Sensor, load_rig, scan_pattern
 from sportcap.sim.venue import Venue, load_venue
 
@@ -43,6 +44,7 @@ class SimConfig:
     seed: int = 0
     scenario: str = "open"
     motions: str | None = None  # library .npz or folder of BVH / DeepMimic; None = built-in CMU library
+    motion_split: str | None = None  # "train" / "val": only clips whose trial is in that split (samples.split_of)
     sim_rate_hz: float = 50.0
     frame_rate_hz: float = 10.0  # ground-truth frames (the LiDARs' nominal rate)
 
@@ -72,6 +74,19 @@ def load_motions(path: str | None) -> list[library.MotionClip]:
     return clips
 
 
+def split_clips(clips: list[library.MotionClip], split: str | None) -> list[library.MotionClip]:
+    """The clips whose trial is in `split` ("train" or "val", as Sparkle's training splits them);
+    None: all. Held-out ("val") motion lets the pose evaluation run on trials never trained on."""
+    if split is None:
+        return clips
+    if split not in ("train", "val"):
+        raise ValueError(f"motion split must be train or val, not {split!r}")
+    kept = [c for c in clips if split_of(c.trial) == split]
+    if not kept:
+        raise ValueError(f"no motion clip has its trial in the {split} split")
+    return kept
+
+
 def _legs(model: BodyModel, betas: np.ndarray) -> np.ndarray:
     """Standing pelvis height (pelvis to sole) of bodies with these betas: N."""
     with torch.no_grad():
@@ -86,7 +101,7 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
     traj = simulate_play(
         cfg.scenario, cfg.players, cfg.duration_s, (venue.field_length_m, venue.field_width_m), cfg.seed, cfg.sim_rate_hz
     )
-    clips = select_clips(load_motions(cfg.motions), venue.sport)
+    clips = select_clips(split_clips(load_motions(cfg.motions), cfg.motion_split), venue.sport)
     clips = clips + [library.mirror(c) for c in clips if not c.mirrored]
     legs_clip = _legs(model, np.stack([c.betas for c in clips]))
     feats = [clip_features(c, leg) for c, leg in zip(clips, legs_clip)]
@@ -232,7 +247,7 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
     bar.close()
     files = {"mcap": str(mcap_path)}
     files.update(_write_ground_truth(out, cfg, motion, team, gt_joints, gt_every, j0.numpy()))
-    files["scene"] = str(_write_scene(out, cfg, model, n_frames))
+    files["scene"] = str(_write_scene(out, cfg, model, n_frames, rig))
     return SimResult(n_frames, n_sweeps, n_points, time.time() - t0, files)
 
 
@@ -275,7 +290,7 @@ def _write_ground_truth(out: Path, cfg: SimConfig, motion: BodyMotion, team, joi
     return {"gt": str(_atomic(out / "gt.npz", npz)), "gt_tracks": str(_atomic(out / "gt_tracks.txt", mot))}
 
 
-def _write_scene(out: Path, cfg: SimConfig, model: BodyModel, n_frames: int) -> Path:
+def _write_scene(out: Path, cfg: SimConfig, model: BodyModel, n_frames: int, rig: list[Sensor]) -> Path:
     import warp
 
     import sportcap
@@ -288,7 +303,9 @@ def _write_scene(out: Path, cfg: SimConfig, model: BodyModel, n_frames: int) -> 
             "torch": torch.__version__, "warp": warp.__version__,
         },
         "body_model": model.data.meta,
+        "sensor_positions": {s.name: np.asarray(s.position, float).tolist() for s in rig},
         "regenerate": f"sportcap simulate --venue {cfg.venue} --players {cfg.players} --duration {cfg.duration_s:g} "
-        f"--sensors {cfg.sensors} --seed {cfg.seed} --scenario {cfg.scenario}" + (f" --motions {cfg.motions}" if cfg.motions else ""),
+        f"--sensors {cfg.sensors} --seed {cfg.seed} --scenario {cfg.scenario}" + (f" --motions {cfg.motions}" if cfg.motions else "")
+        + (f" --motion-split {cfg.motion_split}" if cfg.motion_split else ""),
     }
     return _atomic(out / "scene.json", lambda tmp: tmp.write_text(json.dumps(scene, indent=1, default=str)))

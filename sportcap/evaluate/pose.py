@@ -1,0 +1,276 @@
+"""`sportcap eval-pose`: captured bodies (bodies.npz) against WorldPose-style ground truth (gt.npz).
+
+Time: the ground truth is interpolated to each predicted frame's stamp (positions linearly,
+rotations by slerp per joint), since frames are stamped when they were observed, between the
+ground truth's samples; both use the log's clock (the simulator's starts at 0). Frames outside
+the ground truth's span (beyond half a sample) are not scored.
+
+Matching: each predicted track's pelvis against each player's over the frames both exist; tracks
+and players are paired by the Hungarian algorithm on the mean distance (at most `gate_m`), then
+each left-over track (a fragment after an identity switch) joins the nearest player it does not
+overlap in time, so a player's frames count whichever track followed them.
+
+Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
+
+- J Err(G): mean joint position error in the venue frame; J Err(L): after subtracting each
+  skeleton's own pelvis (root-relative MPJPE);
+- V Err(G) / V Err(L): the same over the mesh vertices posed from the SMPL parameters (predicted
+  and true) through the body model;
+- Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included).
+
+Breakdowns: the player's distance to the nearest sensor (pelvis to sensor origin) and occlusion.
+Occlusion, from the ground truth only: a sensor's view of a player is blocked when another
+player's pelvis lies between them on the ground plane within `OCCLUDER_RADIUS_M` of the sight
+line (a body's half width plus a margin); the breakdown is by the number of sensors with a clear
+view. "Within 30 m" (of some sensor) is the headline row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.transform import Rotation
+
+from sportcap.atomic import atomic_path, read_npz
+from sportcap.body.lbs import rotation_angle_deg
+from sportcap.body.model import load_body_model
+from sportcap.export.bodies import BodiesFormatError, read_bodies
+
+DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
+HEADLINE_M = 30.0
+OCCLUDER_RADIUS_M = 0.4
+METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err")
+_NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg"}
+_GT_KEYS = ("betas", "global_orient", "body_pose", "transl", "timestamps_ns")
+_CHUNK = 256  # bodies posed at a time
+
+
+class PoseEvalError(ValueError):
+    """Files that cannot be scored together; the one-line message names the file."""
+
+
+def read_ground_truth(path: str | Path) -> dict[str, np.ndarray]:
+    """gt.npz's SMPL arrays (P players, T frames), checked; NaN transl marks an absent player."""
+    data = read_npz(path, PoseEvalError, "ground-truth file")
+    missing = [k for k in _GT_KEYS if k not in data]
+    if missing:
+        raise PoseEvalError(f"{path}: not a WorldPose-style ground truth (missing {', '.join(missing)})")
+    P, T = data["transl"].shape[:2] if data["transl"].ndim == 3 else (-1, -1)
+    expected = {"betas": (P, data["betas"].shape[-1]), "global_orient": (P, T, 3), "body_pose": (P, T, 69),
+                "transl": (P, T, 3), "timestamps_ns": (T,)}
+    for k, shape in expected.items():
+        if data[k].shape != shape:
+            raise PoseEvalError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
+    if T > 1 and np.any(np.diff(data["timestamps_ns"]) <= 0):
+        raise PoseEvalError(f"{path}: timestamps_ns do not increase")
+    return data
+
+
+def sensor_positions(gt_path: str | Path) -> np.ndarray:
+    """(S, 3) sensor origins of the session beside gt.npz: scene.json's sensor_positions, else the
+    poses in session.mcap."""
+    folder = Path(gt_path).parent
+    scene = folder / "scene.json"
+    if scene.is_file():
+        positions = json.loads(scene.read_text()).get("sensor_positions")
+        if positions:
+            return np.array(list(positions.values()), np.float64).reshape(-1, 3)
+    log = folder / "session.mcap"
+    if log.is_file():
+        from sportcap.formats import lidar_mcap
+
+        return np.array([p.translation for p in lidar_mcap.read_poses(log).values()], np.float64).reshape(-1, 3)
+    raise PoseEvalError(f"{gt_path}: no sensor positions beside it (scene.json with sensor_positions, or session.mcap)")
+
+
+def interpolation(gt_ns: np.ndarray, pred_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where each predicted stamp falls in the ground truth: (Tp,) index i, weight w in [0, 1]
+    (value = (1 - w) gt[i] + w gt[i + 1]) and whether it is within half a sample of the span."""
+    if len(gt_ns) == 1:
+        return np.zeros(len(pred_ns), np.int64), np.zeros(len(pred_ns)), np.abs(pred_ns - gt_ns[0]) == 0
+    i = np.clip(np.searchsorted(gt_ns, pred_ns, side="right") - 1, 0, len(gt_ns) - 2)
+    w = (pred_ns - gt_ns[i]) / (gt_ns[i + 1] - gt_ns[i])
+    half = np.median(np.diff(gt_ns)) / 2
+    inside = (pred_ns >= gt_ns[0] - half) & (pred_ns <= gt_ns[-1] + half)
+    return i, np.clip(w, 0.0, 1.0), inside
+
+
+def _lerp(a: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """a P x T x ... at fractional frames -> P x Tp x ... (NaN where either neighbour is)."""
+    shape = (1, -1) + (1,) * (a.ndim - 2)
+    return (1 - w).reshape(shape) * a[:, i] + w.reshape(shape) * a[:, np.minimum(i + 1, a.shape[1] - 1)]
+
+
+def clear_views(pelvis: np.ndarray, sensors: np.ndarray, radius: float = OCCLUDER_RADIUS_M) -> np.ndarray:
+    """(F, P, 3) pelvis of every player per frame (NaN: absent), (S, 3) sensors -> (F, P) number of
+    sensors whose sight line to the player no other player stands on (see the module docstring)."""
+    xy, s = pelvis[..., :2], sensors[:, :2]
+    d = xy[:, :, None] - s[None, None]  # F P S 2: sensor -> player
+    rel = xy[:, None, None] - s[None, None, :, None]  # F 1 S Q 2 (Q = the other players)
+    rel = np.broadcast_to(rel, (xy.shape[0], xy.shape[1], len(s), xy.shape[1], 2))
+    dd = (d * d).sum(-1)[..., None]  # F P S 1
+    t = (rel * d[..., None, :]).sum(-1) / np.maximum(dd, 1e-9)  # along the sight line, F P S Q
+    off = np.linalg.norm(rel - t[..., None] * d[..., None, :], axis=-1)
+    q_present = np.isfinite(xy).all(-1)[:, None, None, :]
+    blocked = (t > 0) & (t < 1) & (off < radius) & q_present
+    P = xy.shape[1]
+    blocked &= ~np.eye(P, dtype=bool)[None, :, None, :]  # not by oneself
+    return (~blocked.any(-1)).sum(-1)
+
+
+def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) -> dict[int, int]:
+    """pred_pelvis K x T x 3, gt_pelvis P x T x 3 (NaN: absent) -> {track row: player row}."""
+    diff = np.linalg.norm(pred_pelvis[:, None] - gt_pelvis[None], axis=-1)  # K P T
+    both = np.isfinite(diff)
+    n = both.sum(-1)
+    cost = np.where(n > 0, np.nansum(np.where(both, diff, 0), -1) / np.maximum(n, 1), np.inf)
+    big = 1e9
+    rows, cols = linear_sum_assignment(np.where(cost <= gate_m, cost, big))
+    match = {int(r): int(c) for r, c in zip(rows, cols) if cost[r, c] <= gate_m}
+    present = np.isfinite(pred_pelvis).all(-1)  # K T
+    covered = {p: present[[k for k, q in match.items() if q == p]].any(0) for p in set(match.values())}
+    for k in np.argsort(cost.min(1) if cost.size else np.zeros(0)):
+        if k in match:
+            continue
+        for p in np.argsort(cost[k]):
+            if cost[k, p] > gate_m:
+                break
+            seen = covered.get(int(p), np.zeros(present.shape[1], bool))
+            if not (seen & present[k]).any():
+                match[int(k)] = int(p)
+                covered[int(p)] = seen | present[k]
+                break
+    return match
+
+
+def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0, body_model=None) -> dict:
+    """Scores of bodies.npz arrays `pred` against gt.npz arrays `gt` (see the module docstring)."""
+    body = body_model or load_body_model()
+    i, w, inside = interpolation(gt["timestamps_ns"].astype(np.int64), pred["timestamps_ns"].astype(np.int64))
+    with torch.no_grad():
+        rest = body.rest_joints(torch.as_tensor(np.nan_to_num(gt["betas"]), dtype=torch.float32))[:, 0].numpy()
+    gt_transl = _lerp(gt["transl"].astype(np.float64), i, w)  # P Tp 3
+    gt_transl[:, ~inside] = np.nan
+    gt_pelvis = rest[:, None] + gt_transl
+    match = match_tracks(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, gate_m)
+    pairs = [(k, p, t) for k, p in match.items() for t in np.flatnonzero(
+        np.isfinite(pred["joints"][k]).all((1, 2)) & np.isfinite(pred["body_pose"][k]).all(1) & np.isfinite(gt_pelvis[p]).all(1))]
+    k, p, t = (np.array(x, np.int64) for x in zip(*pairs)) if pairs else (np.zeros(0, np.int64),) * 3
+    errors = _errors(body, gt, pred, k, p, t, i, w) if len(k) else {m: np.zeros(0) for m in METRICS}
+    dist = np.linalg.norm(gt_pelvis[p, t][:, None] - sensors[None], axis=-1).min(1) if len(k) else np.zeros(0)
+    views = np.zeros(len(k), np.int64)
+    frames = np.unique(t)
+    for a in range(0, len(frames), _CHUNK):
+        f = frames[a:a + _CHUNK]
+        cv = clear_views(np.moveaxis(gt_pelvis[:, f], 0, 1), sensors)  # len(f) x P
+        sel = np.isin(t, f)
+        views[sel] = cv[np.searchsorted(f, t[sel]), p[sel]]
+    gt_frames = int(np.isfinite(gt_pelvis).all(-1).sum())
+    bins = {}
+    for lo, hi in zip(DISTANCE_BINS_M[:-1], DISTANCE_BINS_M[1:]):
+        bins[f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">{lo:g} m"] = _summary(errors, (dist >= lo) & (dist < hi))
+    return {
+        "players": int(gt["transl"].shape[0]), "tracks": int(len(pred["track_ids"])), "matched_tracks": len(match),
+        "matches": {int(pred["track_ids"][a]): int(gt["player_ids"][b]) if "player_ids" in gt else b + 1 for a, b in match.items()},
+        "player_frames": int(len(k)), "coverage": round(len(k) / gt_frames, 4) if gt_frames else None,
+        "all": _summary(errors, np.ones(len(k), bool)),
+        f"within_{HEADLINE_M:g}m": _summary(errors, dist < HEADLINE_M),
+        "by_distance": bins,
+        "by_clear_views": {str(v): _summary(errors, views == v) for v in range(len(sensors) + 1)},
+        "occlusion": f"sensors with a clear view: no other player's pelvis within {OCCLUDER_RADIUS_M} m of the "
+                     "ground-plane sight line from the sensor to the player, between them",
+    }
+
+
+def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
+    """Per matched player-frame (n,) errors, mm and degrees."""
+    gi, gw = i[t], w[t]
+    g_rot = np.concatenate([gt["global_orient"], gt["body_pose"]], -1).astype(np.float64)  # P T 72
+    r0 = Rotation.from_rotvec(g_rot[p, gi].reshape(-1, 3))
+    r1 = Rotation.from_rotvec(g_rot[p, np.minimum(gi + 1, g_rot.shape[1] - 1)].reshape(-1, 3))
+    step = (r0.inv() * r1).as_rotvec() * np.repeat(gw, 24)[:, None]
+    g_aa = (r0 * Rotation.from_rotvec(step)).as_rotvec().reshape(-1, 72)
+    g_transl = (1 - gw)[:, None] * gt["transl"][p, gi] + gw[:, None] * gt["transl"][p, np.minimum(gi + 1, gt["transl"].shape[1] - 1)]
+    p_aa = np.concatenate([pred["global_orient"][k, t], pred["body_pose"][k, t]], -1).astype(np.float64)
+    out = {m: [] for m in METRICS}
+    for a in range(0, len(k), _CHUNK):
+        s = slice(a, a + _CHUNK)
+        f = lambda x: torch.as_tensor(np.asarray(x, np.float32))  # noqa: E731
+        with torch.no_grad():
+            g = body(f(g_aa[s, :3]), f(g_aa[s, 3:]), f(gt["betas"][p[s]]), f(g_transl[s]))
+            q = body(f(p_aa[s, :3]), f(p_aa[s, 3:]), f(pred["betas"][k[s]]), f(pred["transl"][k[s], t[s]]))
+            ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
+        gj, pj = g.joints.numpy().astype(np.float64), pred["joints"][k[s], t[s]].astype(np.float64)
+        gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
+        mm = lambda x: 1000 * np.linalg.norm(x, axis=-1).mean(-1)  # noqa: E731
+        out["j_err_g"].append(mm(pj - gj))
+        out["j_err_l"].append(mm((pj - pj[:, :1]) - (gj - gj[:, :1])))
+        out["v_err_g"].append(mm(pv - gv))
+        out["v_err_l"].append(mm((pv - q.joints.numpy()[:, :1]) - (gv - gj[:, :1])))
+        out["ang_err"].append(ang.numpy())
+    return {m: np.concatenate(v) for m, v in out.items()}
+
+
+def _summary(errors: dict[str, np.ndarray], sel: np.ndarray) -> dict:
+    n = int(sel.sum())
+    return {"n": n, **{m: round(float(errors[m][sel].mean()), 2) if n else None for m in METRICS}}
+
+
+def format_table(s: dict) -> str:
+    rows = [("all", s["all"]), (f"within {HEADLINE_M:g} m of a sensor", s[f"within_{HEADLINE_M:g}m"])]
+    rows += [(f"distance {b}", v) for b, v in s["by_distance"].items()]
+    rows += [(f"{v} clear sensor view(s)", r) for v, r in s["by_clear_views"].items()]
+    f = lambda v: "n/a" if v is None else f"{v:.1f}"  # noqa: E731
+    lines = ["| player-frames | n | " + " | ".join(_NAMES[m] for m in METRICS) + " |", "|---" * (len(METRICS) + 2) + "|"]
+    lines += [f"| {name} | {r['n']} | " + " | ".join(f(r[m]) for m in METRICS) + " |" for name, r in rows]
+    cov = "n/a" if s["coverage"] is None else f"{100 * s['coverage']:.1f} %"
+    head = (f"{s['matched_tracks']} of {s['tracks']} tracks matched to {s['players']} players; "
+            f"{s['player_frames']} player-frames scored ({cov} of the ground truth's in the predicted span).")
+    return head + "\n\n" + "\n".join(lines) + f"\n\nOcclusion: {s['occlusion']}."
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sportcap eval-pose", description="Score captured bodies (bodies.npz) against "
+                                "WorldPose-style ground truth: J Err(L/G), V Err(L/G), Ang Err, by distance and occlusion.")
+    p.add_argument("--gt", required=True, help="ground truth gt.npz (sensor positions from scene.json or session.mcap beside it)")
+    p.add_argument("--pred", required=True, help="result folder of `sportcap process` (or its bodies.npz)")
+    p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
+    p.add_argument("--out", metavar="REPORT.md", help="also write a markdown report")
+    p.add_argument("--gate", type=float, default=1.0, metavar="M", help="largest mean pelvis distance of a track-player match (default 1.0)")
+    return p
+
+
+def main_eval_pose(argv: list[str] | None = None) -> int:
+    """Run `sportcap eval-pose` with argv (without the program name); returns the exit status."""
+    args = build_parser().parse_args(argv)
+    pred_path = Path(args.pred) / "bodies.npz" if Path(args.pred).is_dir() else Path(args.pred)
+    try:
+        if not Path(args.gt).is_file():
+            raise PoseEvalError(f"{args.gt}: no such file")
+        if not pred_path.is_file():
+            raise PoseEvalError(f"{pred_path}: no such file (process with pose on writes bodies.npz)")
+        gt, pred = read_ground_truth(args.gt), read_bodies(pred_path)
+        if gt["betas"].shape[1] != pred["betas"].shape[1]:
+            raise PoseEvalError(f"{pred_path}: {pred['betas'].shape[1]} shape coefficients, the ground truth {args.gt} has {gt['betas'].shape[1]}")
+        scores = evaluate_pose(gt, pred, sensor_positions(args.gt), args.gate)
+        if not scores["player_frames"]:
+            raise PoseEvalError(f"{pred_path}: no frame matches the ground truth {args.gt} in time and place")
+    except (PoseEvalError, BodiesFormatError) as e:
+        print(f"sportcap eval-pose: {e}", file=sys.stderr)
+        return 1
+    text = format_table(scores)
+    if args.out:
+        try:
+            with atomic_path(args.out) as tmp:
+                tmp.write_text(f"# Pose evaluation\n\nGround truth `{args.gt}`, prediction `{pred_path}`.\n\n{text}\n")
+        except OSError as e:
+            print(f"sportcap eval-pose: {args.out}: cannot write the report ({e.strerror or e})", file=sys.stderr)
+            return 1
+    print(json.dumps(scores) if args.json else text)
+    return 0

@@ -1,0 +1,133 @@
+"""`sportcap eval-pose`: exact predictions score zero, a known offset scores itself, bad files fail."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from sportcap.cli import main
+from sportcap.evaluate.pose import clear_views, interpolation
+from sportcap.motion import library
+
+T = 20
+
+
+@pytest.fixture(scope="module")
+def truth(body, tmp_path_factory):
+    """gt.npz of three players playing library clips at 10 Hz, scene.json with two sensors, and
+    the exact joints / vertices of the bodies (P x T x 24 x 3)."""
+    out = tmp_path_factory.mktemp("gt")
+    clips = [c for c in library.read() if c.frames >= 3 * T][:3]
+    rng = np.random.default_rng(0)
+    idx = np.arange(T) * 3
+    go = np.stack([c.global_orient[idx] for c in clips]).astype(np.float32)
+    bp = np.stack([c.body_pose[idx] for c in clips]).astype(np.float32)
+    transl = np.stack([c.transl[idx] - c.transl[:1] * [1, 1, 0] + [12.0 * p + 5, 20.0, 0] for p, c in enumerate(clips)]).astype(np.float32)
+    betas = rng.normal(0, 0.5, (3, 10)).astype(np.float32)
+    with torch.no_grad():
+        o = body(torch.from_numpy(go.reshape(-1, 3)), torch.from_numpy(bp.reshape(-1, 69)),
+                 torch.from_numpy(np.repeat(betas, T, 0)), torch.from_numpy(transl.reshape(-1, 3)))
+    joints = o.joints.numpy().reshape(3, T, 24, 3)
+    np.savez(out / "gt.npz", betas=betas, global_orient=go, body_pose=bp, transl=transl, joints=joints,
+             timestamps_ns=np.arange(T, dtype=np.int64) * 100_000_000, player_ids=np.arange(1, 4))
+    (out / "scene.json").write_text(json.dumps({"sensor_positions": {"a": [0.0, 0.0, 5.0], "b": [60.0, 0.0, 5.0]}}))
+    return out, dict(betas=betas, global_orient=go, body_pose=bp, transl=transl, joints=joints)
+
+
+def _bodies(path, gt, offset=(0.0, 0.0, 0.0), drop_frames=()):
+    """bodies.npz of tracks 12, 7, 9 following players 1, 2, 3 (that order), offset in metres."""
+    order = [0, 1, 2]
+    off = np.asarray(offset, np.float32)
+    joints = gt["joints"][order] + off
+    transl = gt["transl"][order] + off
+    arrays = dict(track_ids=np.array([7, 9, 12]), timestamps_ns=np.arange(T, dtype=np.int64) * 100_000_000,
+                  joints=joints[[1, 2, 0]], anchors=np.zeros((3, T, 32, 3), np.float32),
+                  global_orient=gt["global_orient"][[1, 2, 0]], body_pose=gt["body_pose"][[1, 2, 0]],
+                  betas=gt["betas"][[1, 2, 0]], transl=transl[[1, 2, 0]], joint_confidence=np.ones((3, T, 24), np.float32))
+    for name in ("joints", "anchors", "global_orient", "body_pose", "transl", "joint_confidence"):
+        arrays[name] = arrays[name].copy()
+        arrays[name][:, list(drop_frames)] = np.nan
+    path.mkdir(exist_ok=True)
+    with open(path / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    return path
+
+
+def _run(capsys, *argv):
+    code = main(["eval-pose", *argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_exact_predictions_score_zero(truth, tmp_path, capsys):
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt, drop_frames=(3, 4))
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json", "--out", str(tmp_path / "r.md"))
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["matches"] == {"12": 1, "7": 2, "9": 3} and s["player_frames"] == 3 * (T - 2)
+    for m in ("j_err_l", "j_err_g", "v_err_l", "v_err_g"):
+        assert s["all"][m] < 0.5, (m, s["all"])
+    assert s["all"]["ang_err"] < 0.1
+    assert sum(r["n"] for r in s["by_distance"].values()) == s["player_frames"]
+    assert sum(r["n"] for r in s["by_clear_views"].values()) == s["player_frames"]
+    assert "J Err(L)" in (tmp_path / "r.md").read_text()
+
+
+def test_a_global_offset_is_the_global_error_only(truth, tmp_path, capsys):
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt, offset=(0.06, -0.08, 0.0))  # 100 mm
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred / "bodies.npz"), "--json")
+    assert code == 0, err
+    a = json.loads(out)["all"]
+    assert abs(a["j_err_g"] - 100) < 0.5 and abs(a["v_err_g"] - 100) < 0.5
+    assert a["j_err_l"] < 0.5 and a["v_err_l"] < 0.5 and a["ang_err"] < 0.1
+    code, out, _ = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred))
+    assert code == 0 and "within 30 m of a sensor" in out
+
+
+def test_bad_and_mismatched_files(truth, tmp_path, capsys):
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    junk = tmp_path / "junk.npz"
+    junk.write_text("not a zip")
+    for argv, name in ((["--gt", str(junk), "--pred", str(pred)], "junk.npz"),
+                       (["--gt", str(folder / "gt.npz"), "--pred", str(junk)], "junk.npz"),
+                       (["--gt", str(folder / "gt.npz"), "--pred", str(tmp_path / "nothing")], "nothing"),
+                       (["--gt", str(pred / "bodies.npz"), "--pred", str(pred)], "bodies.npz")):
+        code, out, err = _run(capsys, *argv)
+        assert code == 1 and name in err and err.count("\n") == 1, (argv, err)
+    far = tmp_path / "far"
+    far.mkdir()
+    with np.load(pred / "bodies.npz") as z:
+        d = dict(z)
+    d["timestamps_ns"] = d["timestamps_ns"] + 10**12  # another clock: nothing in common
+    with open(far / "bodies.npz", "wb") as f:
+        np.savez(f, **d)
+    code, _, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(far))
+    assert code == 1 and "no frame matches" in err
+
+
+def test_interpolation_and_clear_views():
+    i, w, inside = interpolation(np.array([0, 100, 200]), np.array([-60, -40, 40, 150, 200, 260]))
+    assert i.tolist() == [0, 0, 0, 1, 1, 1] and np.allclose(w, [0, 0, 0.4, 0.5, 1, 1])
+    assert inside.tolist() == [False, True, True, True, True, False]
+    sensors = np.array([[0.0, 0.0, 5.0], [0.0, 20.0, 5.0]])
+    pelvis = np.array([[[10.0, 0.0, 1.0], [5.0, 0.2, 1.0], [10.0, 10.0, 1.0]]])  # player 1 stands in front of player 0
+    assert clear_views(pelvis, sensors).tolist() == [[1, 2, 2]]
+    pelvis[0, 1] = np.nan  # absent players hide no one
+    assert clear_views(pelvis, sensors)[0, 0] == 2
+
+
+def test_motion_split_keeps_only_that_splits_trials():
+    from sportcap.sim.samples import split_of
+    from sportcap.sim.session import split_clips
+
+    clips = library.read()
+    val, train = split_clips(clips, "val"), split_clips(clips, "train")
+    assert val and train and len(val) + len(train) == len(clips)
+    assert {split_of(c.trial) for c in val} == {"val"} and not {c.trial for c in val} & {c.trial for c in train}
+    assert split_clips(clips, None) is clips
+    with pytest.raises(ValueError, match="train or val"):
+        split_clips(clips, "test")
