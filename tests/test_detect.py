@@ -178,6 +178,28 @@ def test_tracker_predictions_split_what_geometry_cannot():
     assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.28], atol=0.12)
 
 
+def test_predictions_split_off_a_player_hidden_behind_his_partner():
+    # The sensors see the marker's back and, over his shoulder, 12 points of the attacker's upper
+    # body: under a fifth of the cluster and no legs, which the head-peak rules would drop.
+    front = person(0.0, 0.0, n=300)
+    rng = np.random.default_rng(3)
+    behind = np.column_stack([0.45 + rng.normal(0, 0.05, 12), rng.normal(0, 0.08, 12), rng.uniform(0.9, 1.8, 12)])
+    pts = np.concatenate([front, behind])
+    cfg = DetectorConfig()
+    pred = np.array([[0.0, 0.0], [0.45, 0.0]])
+    d = find_players(pts, cfg, predicted=pred).detections
+    assert len(d.n_points) == 2
+    assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.45], atol=0.1)
+    assert sorted(d.n_points.tolist()) == [12, 300]
+    # With the head-peak rules for its parts, the hidden player stays merged.
+    strict = DetectorConfig(predicted_part_min_points=int(0.2 * len(pts)) + 1, predicted_part_max_bottom_m=0.5)
+    assert len(find_players(pts, strict, predicted=pred).detections.n_points) == 1
+    # Time stamps: each detection's mean point time.
+    t = np.concatenate([np.full(300, 1_000), np.full(12, 2_000)]).astype(np.int64)
+    d = find_players(pts, cfg, predicted=pred, time_ns=t, stamp_ns=1_500).detections
+    assert d.stamp_ns == 1_500 and sorted(d.time_ns.tolist()) == [1_000, 2_000]
+
+
 def test_far_player_in_a_few_scan_lines_is_one_detection():
     lines = [np.column_stack([np.full(5, 0.3 * i), np.zeros(5), np.linspace(0.2, 1.75, 5)]) for i in range(3)]
     d = find_players(np.concatenate(lines), DetectorConfig()).detections
@@ -199,7 +221,7 @@ def test_empty_frame():
         out = det.detect(Frame(0, 0, scans, 0))
         assert isinstance(out.detections, Detections)
         assert out.detections.position.shape == (0, 3) and out.detections.size.shape == (0, 3)
-        assert len(out.detections.n_points) == 0 and len(out.detection_time_ns) == 0
+        assert len(out.detections.n_points) == 0 and len(out.detections.time_ns) == 0
         assert out.moving_points.shape == (0, 3) and out.stats["detections"] == 0
     out = find_players(np.zeros((0, 3)), DetectorConfig())
     assert out.detections.position.shape == (0, 3) and out.clusters == 0

@@ -8,7 +8,7 @@ import yaml
 from sportcap.evaluate import TrackSet, evaluate
 from sportcap.track import Detections, Tracker, TrackerConfig, kalman
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
-from sportcap.track.tracker import assign, gated_cost
+from sportcap.track.tracker import assign, gated_cost, height_cost
 
 STEP_NS = 100_000_000  # 10 Hz
 CONFIG = "configs/pipeline/tracker.yaml"
@@ -152,20 +152,25 @@ def test_height_filter_and_measurement_noise():
 
 def test_gated_cost_and_assignment():
     rng = np.random.default_rng(0)
-    mean = rng.normal(0, 2, (4, 2))
-    a = rng.normal(0, 0.3, (4, 2, 2))
-    cov = a @ a.transpose(0, 2, 1) + 0.05 * np.eye(2)
+    mean = rng.normal(0, 2, (4, 5, 2))  # each track predicted to each detection's own time
+    a = rng.normal(0, 0.3, (4, 5, 2, 2))
+    cov = a @ a.swapaxes(-1, -2) + 0.05 * np.eye(2)
     z, r2 = rng.normal(0, 2, (5, 2)), rng.uniform(0.01, 0.05, 5)
     gate = np.array([2.5, 2.5, 1.0, 10.0])
     cost = gated_cost(mean, cov, gate, z, r2, 9.21)
     for i in range(4):
         for j in range(5):
-            s = cov[i] + r2[j] * np.eye(2)
-            d = z[j] - mean[i]
+            s = cov[i, j] + r2[j] * np.eye(2)
+            d = z[j] - mean[i, j]
             m2 = d @ np.linalg.inv(s) @ d
             inside = m2 <= 9.21 and np.linalg.norm(d) <= gate[i]
             expect = m2 + np.log(np.linalg.det(s)) if inside else np.inf
             assert cost[i, j] == pytest.approx(expect, rel=1e-9)
+    # Height: Gaussian NLL with the squared standardised difference capped.
+    h, hv, top, hr2 = np.array([[1.8, 1.8], [1.5, 1.5]]), np.full((2, 2), 0.01), np.array([1.8, 2.5]), np.array([0.01, 0.01])
+    hc = height_cost(h, hv, top, hr2, 9.0)
+    assert hc[0, 0] == pytest.approx(np.log(0.02)) and hc[1, 0] == pytest.approx(0.09 / 0.02 + np.log(0.02))
+    assert hc[0, 1] == hc[1, 1] == pytest.approx(9.0 + np.log(0.02))  # both far off: capped alike
     # Assignment keeps as many allowed pairs as possible, never a forbidden one.
     c = np.array([[1.0, 2.0], [np.inf, 0.5], [np.inf, np.inf]])
     rows, cols = assign(c)

@@ -61,8 +61,12 @@ detector:
   part_min_fraction: 0.2
   part_max_bottom_m: 0.5
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
-  # more predictions than height peaks is split by the nearest prediction.
+  # more predictions than height peaks is split by the nearest prediction. Such a part needs only
+  # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
+  # behind his partner shows a few points of his head and shoulders.
   predicted_radius_m: 0.3
+  predicted_part_min_points: 3
+  predicted_part_max_bottom_m: 1.0
   # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
   # reliable_points or more: a far player's few returns may all be below the chest; the low bound
   # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
@@ -107,9 +111,18 @@ tracker:
   meas_sigma_m: 0.12
   meas_ref_points: 20.0
   init_velocity_sigma_mps: 5.0
-  # Height (top of the cluster): measurement noise and random-walk rate (m per sqrt(s)); jumps.
+  # Height (top of the cluster, a player's stature): measurement noise at meas_ref_points points
+  # or more (larger for sparser clusters, whose head may fall between scan lines) and a slow
+  # random-walk rate (m per sqrt(s)). Its negative log-likelihood is added to the association
+  # cost, the squared standardised difference capped at height_chi2_cap (a jump, a crouch, a
+  # missing head): players in contact differ in height more often than in position.
   height_sigma_m: 0.1
-  height_rate_sigma: 1.0
+  height_rate_sigma: 0.05
+  height_chi2_cap: 9.0
+  # A runner seen by two sensors far apart in time can give two clusters up to a metre apart: an
+  # unmatched detection inside the gates of a track matched in the frame, seen at least this much
+  # earlier or later than that track's detection, starts no new track.
+  duplicate_min_dt_s: 0.03
   # Weight of a new detection in the exponentially smoothed size.
   size_smoothing: 0.3
   # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last

@@ -40,8 +40,12 @@ detector:
   part_min_fraction: 0.2
   part_max_bottom_m: 0.5
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
-  # more predictions than height peaks is split by the nearest prediction.
+  # more predictions than height peaks is split by the nearest prediction. Such a part needs only
+  # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
+  # behind his partner shows a few points of his head and shoulders.
   predicted_radius_m: 0.3
+  predicted_part_min_points: 3
+  predicted_part_max_bottom_m: 1.0
   # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
   # reliable_points or more: a far player's few returns may all be below the chest; the low bound
   # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer

@@ -29,9 +29,18 @@ tracker:
   meas_sigma_m: 0.12
   meas_ref_points: 20.0
   init_velocity_sigma_mps: 5.0
-  # Height (top of the cluster): measurement noise and random-walk rate (m per sqrt(s)); jumps.
+  # Height (top of the cluster, a player's stature): measurement noise at meas_ref_points points
+  # or more (larger for sparser clusters, whose head may fall between scan lines) and a slow
+  # random-walk rate (m per sqrt(s)). Its negative log-likelihood is added to the association
+  # cost, the squared standardised difference capped at height_chi2_cap (a jump, a crouch, a
+  # missing head): players in contact differ in height more often than in position.
   height_sigma_m: 0.1
-  height_rate_sigma: 1.0
+  height_rate_sigma: 0.05
+  height_chi2_cap: 9.0
+  # A runner seen by two sensors far apart in time can give two clusters up to a metre apart: an
+  # unmatched detection inside the gates of a track matched in the frame, seen at least this much
+  # earlier or later than that track's detection, starts no new track.
+  duplicate_min_dt_s: 0.03
   # Weight of a new detection in the exponentially smoothed size.
   size_smoothing: 0.3
   # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last

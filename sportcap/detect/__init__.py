@@ -19,7 +19,10 @@ class Detections:
 
     stamp_ns: frame time. position: (D, 3) float64, x, y = ground-plane centre of the cluster,
     z = its top height. size: (D, 3) length, width, height. n_points: (D,) int64.
-    confidence: (D,) float64 in [0, 1]. Arrays are converted to these dtypes and checked.
+    confidence: (D,) float64 in [0, 1]. time_ns: (D,) int64 when each detection was seen (the mean
+    time of its points: unsynchronised sensors see a frame's players up to ~180 ms apart, and a
+    sprinter moves 0.9 m in that time); None: all at stamp_ns. Arrays are converted to these
+    dtypes and checked.
     """
 
     stamp_ns: int
@@ -27,6 +30,7 @@ class Detections:
     size: np.ndarray
     n_points: np.ndarray
     confidence: np.ndarray
+    time_ns: np.ndarray | None = None
 
     def __post_init__(self):
         conf = np.asarray(self.confidence)
@@ -42,6 +46,10 @@ class Detections:
         if np.any((self.confidence < 0) | (self.confidence > 1)):
             raise ValueError("Detections.confidence: values must lie in [0, 1]")
         object.__setattr__(self, "stamp_ns", int(self.stamp_ns))
+        t = np.full(d, self.stamp_ns, np.int64) if self.time_ns is None else np.asarray(self.time_ns, np.int64)
+        if t.shape != (d,):
+            raise ValueError(f"Detections.time_ns: expected shape (D,) with D = len(confidence), got {t.shape}")
+        object.__setattr__(self, "time_ns", t)
 
     @classmethod
     def empty(cls, stamp_ns: int) -> Detections:

@@ -211,15 +211,20 @@ def cluster(
     part_max_bottom_m: float = 0.5,
     predicted: np.ndarray | None = None,
     predicted_radius_m: float = 0.3,
+    predicted_part_min_points: int = 3,
+    predicted_part_max_bottom_m: float = 1.0,
 ) -> tuple[np.ndarray, int]:
     """Clusters of (M, 2) ground-plane points with heights (M,) from sensors (M,) (small ints; None:
     one sensor): (M,) int32 cluster per point, count.
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
     separated height peaks (see split_seeds) is split among its peaks; one with more (K, 2)
-    `predicted` positions (within `predicted_radius_m`) than peaks is split among those, by the
-    nearest. A split part keeps at least `part_min_fraction` of the component's points and one
-    below `part_max_bottom_m`, or its seed is dropped.
+    `predicted` positions (within `predicted_radius_m`) than the parts its peaks gave is split
+    among those instead, by the nearest, if that gives more parts. A part of a peak split keeps at
+    least `part_min_fraction` of the component's points and one below `part_max_bottom_m`, or its
+    seed is dropped; a part of a split among predictions needs only `predicted_part_min_points`
+    points and one below `predicted_part_max_bottom_m`: the tracker knows two players are there,
+    and the one behind his partner may show a few points of his shoulders and head.
     """
     M = len(xy)
     if M == 0:
@@ -229,28 +234,38 @@ def cluster(
     r = rasterise(xy, z, cell_m, link, max(link, radius) + 1)
     comp = r.label[r.cell[:, 0], r.cell[:, 1]] - 1
     n_comp = np.bincount(comp, minlength=r.components)
-    seeds_xy: dict[int, np.ndarray] = {}
+    order = np.argsort(comp, kind="stable")
+    bounds = np.concatenate([[0], np.cumsum(n_comp)])
+
+    def members(k: int) -> np.ndarray:
+        return order[bounds[k]:bounds[k + 1]]
+
+    parts: dict[int, np.ndarray] = {}  # component: (its points,) part index
     if peak_split:
         sensor = np.zeros(M, np.int64) if sensor is None else sensor.astype(np.int64)
-        seeds_xy.update(split_seeds(r, height_peaks(r, radius, peak_min_z_m), xy, z, sensor, comp, split_min_points,
-                                    peak_min_sep_m, peak_min_dip_m, head_radius_m))
+        peaks = split_seeds(r, height_peaks(r, radius, peak_min_z_m), xy, z, sensor, comp, split_min_points,
+                            peak_min_sep_m, peak_min_dip_m, head_radius_m)
+        for k, seeds in peaks.items():
+            idx = members(k)
+            parts[k] = voronoi(xy[idx], z[idx], seeds, max(int(np.ceil(part_min_fraction * len(idx))), 1),
+                               part_max_bottom_m)
     if predicted is not None and len(predicted):
         pred = np.asarray(predicted, np.float64).reshape(-1, 2)
         at = locate(r, pred, round(predicted_radius_m / cell_m))
         for k in np.unique(at[at >= 0]):
             here = pred[at == k]
-            if len(here) >= 2 and len(here) > len(seeds_xy.get(k, ())):
-                seeds_xy[k] = here
+            have = int(parts[k].max()) + 1 if k in parts else 1
+            if len(here) > have:  # more players predicted than the heads split off
+                idx = members(k)
+                split = voronoi(xy[idx], z[idx], here, predicted_part_min_points, predicted_part_max_bottom_m)
+                if split.max() + 1 > have:
+                    parts[k] = split
     out = comp.astype(np.int64)
     n = r.components
-    if seeds_xy:
-        order = np.argsort(comp, kind="stable")
-        bounds = np.concatenate([[0], np.cumsum(n_comp)])
-        for k, s in seeds_xy.items():
-            idx = order[bounds[k]:bounds[k + 1]]
-            part = voronoi(xy[idx], z[idx], s, max(int(np.ceil(part_min_fraction * len(idx))), 1), part_max_bottom_m)
-            out[idx[part > 0]] = n + part[part > 0] - 1
-            n += int(part.max())
+    for k, part in parts.items():
+        idx = members(k)
+        out[idx[part > 0]] = n + part[part > 0] - 1
+        n += int(part.max())
     return out.astype(np.int32), int(n)
 
 

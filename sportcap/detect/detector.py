@@ -56,6 +56,8 @@ class DetectorConfig:
     part_min_fraction: float = 0.2
     part_max_bottom_m: float = 0.5
     predicted_radius_m: float = 0.3
+    predicted_part_min_points: int = 3
+    predicted_part_max_bottom_m: float = 1.0
     min_points: int = 3
     reliable_points: int = 10
     min_top_m: float = 0.5
@@ -115,7 +117,8 @@ _BOUNDS = {  # keys whose values must lie in [lo, hi]; the others may be any num
     "background_columns": (0, 1 << 20), "background_bin_deg": (0.01, 10.0), "cell_m": (0.01, 1.0),
     "link_m": (0.0, 2.0), "peak_radius_m": (0.01, 2.0), "peak_min_z_m": (0.0, _INF), "peak_min_sep_m": (0.0, _INF),
     "peak_min_dip_m": (0.0, _INF), "head_radius_m": (0.01, 1.0), "split_min_points": (0, _INF),
-    "part_min_fraction": (0.0, 0.5), "predicted_radius_m": (0.0, 5.0), "min_points": (1, _INF),
+    "part_min_fraction": (0.0, 0.5), "predicted_radius_m": (0.0, 5.0),
+    "predicted_part_min_points": (1, _INF), "predicted_part_max_bottom_m": (0.0, _INF), "min_points": (1, _INF),
     "reliable_points": (0, _INF), "max_width_m": (0.0, _INF), "max_length_m": (0.0, _INF),
     "thin_min_length_m": (0.0, _INF), "thin_max_width_m": (0.0, _INF), "confidence_points": (1e-3, _INF),
 }
@@ -126,15 +129,13 @@ class DetectorOutput:
     """detections; moving_points (M, 3) float32 venue frame: foreground after crop, ground and
     background; moving_index (M,) int64: their indices in the frame's scans concatenated in order
     (for labels, intensity, times); point_cluster (M,) int32 detection index per moving point (-1: in none);
-    detection_time_ns (D,) int64 mean time of each detection's points (the sensors are not
-    synchronised: a frame's points span about two sweep periods, and a sprinter moves 0.9 m in
-    one); stats: counts per stage and ms per stage."""
+    stats: counts per stage and ms per stage. detections.time_ns is each detection's mean point
+    time (the sensors are not synchronised: a frame's points span about two sweep periods)."""
 
     detections: Detections
     moving_points: np.ndarray
     moving_index: np.ndarray
     point_cluster: np.ndarray
-    detection_time_ns: np.ndarray
     stats: dict
 
 
@@ -187,7 +188,7 @@ def _ramp(x: np.ndarray, a: float, b: float) -> np.ndarray:
 
 
 class Players(NamedTuple):
-    """find_players' result: detections (stamp 0), point_cluster (M,) int32 detection index per
+    """find_players' result: detections, point_cluster (M,) int32 detection index per
     point (-1: in none), clusters: how many clusters were judged (detections + rejected)."""
 
     detections: Detections
@@ -196,11 +197,13 @@ class Players(NamedTuple):
 
 
 def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | None = None,
-                 predicted: np.ndarray | None = None, ms: dict | None = None) -> Players:
+                 predicted: np.ndarray | None = None, ms: dict | None = None,
+                 time_ns: np.ndarray | None = None, stamp_ns: int = 0) -> Players:
     """Stages 4-5 on (M, 3) moving points from sensors (M,) (None: one): cluster, split, judge.
 
     predicted: (K, 2) tracker positions that may split merged clusters; ms: filled with the
-    milliseconds of "cluster" and "reject".
+    milliseconds of "cluster" and "reject"; time_ns: (M,) the points' times, whose mean per
+    cluster becomes its detection's time_ns (None: all at stamp_ns, the detections' stamp).
     """
     t = time.perf_counter()
     label, n = cluster(
@@ -209,21 +212,33 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         peak_min_sep_m=cfg.peak_min_sep_m, peak_min_dip_m=cfg.peak_min_dip_m, head_radius_m=cfg.head_radius_m,
         split_min_points=cfg.split_min_points, part_min_fraction=cfg.part_min_fraction,
         part_max_bottom_m=cfg.part_max_bottom_m, predicted=predicted,
-        predicted_radius_m=cfg.predicted_radius_m,
+        predicted_radius_m=cfg.predicted_radius_m, predicted_part_min_points=cfg.predicted_part_min_points,
+        predicted_part_max_bottom_m=cfg.predicted_part_max_bottom_m,
     )
     t = _lap(ms, "cluster", t)
     s = shapes(points, label, n)
     ok, conf = judge(s, cfg)
     renum = np.where(ok, np.cumsum(ok) - 1, -1).astype(np.int32)
     det = Detections(
-        stamp_ns=0,
+        stamp_ns=stamp_ns,
         position=np.column_stack([s.centre[ok], s.top[ok]]).reshape(-1, 3),
         size=np.column_stack([s.length[ok], s.width[ok], (s.top - s.bottom)[ok]]).reshape(-1, 3),
         n_points=s.n_points[ok],
         confidence=conf[ok],
+        time_ns=None if time_ns is None else mean_times(time_ns, label, n)[ok],
     )
     _lap(ms, "reject", t)
     return Players(det, renum[label], n)
+
+
+def mean_times(time_ns: np.ndarray, label: np.ndarray, n: int) -> np.ndarray:
+    """(n,) int64 mean of (M,) int64 times per label (M,) in 0..n-1 (0 for an empty label), exact
+    to the nanosecond: the times are taken relative to their minimum before averaging."""
+    if len(time_ns) == 0:
+        return np.zeros(n, np.int64)
+    t0 = int(time_ns.min())
+    s = np.bincount(label, (time_ns - t0).astype(np.float64), n) / np.maximum(np.bincount(label, minlength=n), 1)
+    return t0 + np.rint(s).astype(np.int64)
 
 
 class Detector:
@@ -256,21 +271,14 @@ class Detector:
         index = np.flatnonzero(crop & ~ground & moving)
         mp = pts[index]
         _lap(ms, "background", t)
-        found = find_players(mp, c, sensor[index], predicted, ms)
-        D = len(found.detections.n_points)
-        k = found.point_cluster >= 0
-        cnt = np.bincount(found.point_cluster[k], minlength=D)
-        t0 = int(times[index].min()) if len(index) else 0
-        mean = np.bincount(found.point_cluster[k], (times[index][k] - t0).astype(np.float64), D) / np.maximum(cnt, 1)
+        found = find_players(mp, c, sensor[index], predicted, ms, times[index], int(frame.observed_ns))
+        D = len(found.detections)
         stats = {
             "points_in": len(pts), "cropped": int((~crop).sum()), "ground": int(ground.sum()),
             "background": int((crop & ~ground & ~moving).sum()), "moving": len(mp), "clusters": found.clusters,
             "rejected": found.clusters - D, "detections": D, "ms": ms, "ms_total": float(sum(ms.values())),
         }
-        return DetectorOutput(
-            dataclasses.replace(found.detections, stamp_ns=int(frame.observed_ns)), mp, index, found.point_cluster,
-            t0 + np.rint(mean).astype(np.int64), stats,
-        )
+        return DetectorOutput(found.detections, mp, index, found.point_cluster, stats)
 
 
 def _lap(ms: dict | None, name: str, t: float) -> float:
@@ -309,7 +317,7 @@ def score_frame(out: DetectorOutput, pelvis: np.ndarray, stamps_ns: np.ndarray, 
     det = out.detections.position[:, :2]
     if len(det) == 0 or not present.any():
         return FrameScore(0, len(det), int(present.sum()), np.zeros(0))
-    d = np.linalg.norm(det[:, None, :] - truth_at(pelvis, stamps_ns, out.detection_time_ns)[:, present], axis=-1)
+    d = np.linalg.norm(det[:, None, :] - truth_at(pelvis, stamps_ns, out.detections.time_ns)[:, present], axis=-1)
     d = np.where(np.isfinite(d), d, np.inf)
     i, j = linear_sum_assignment(np.where(d <= gate_m, d, 1e6))
     err = d[i, j][d[i, j] <= gate_m]

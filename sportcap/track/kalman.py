@@ -73,16 +73,32 @@ def new_height_filter(z: float, sigma: float) -> KalmanFilter:
 
 
 def predict_height(kf: KalmanFilter, dt: float, rate_sigma: float) -> None:
-    """Random-walk step in place: the height variance grows by rate_sigma^2 * dt (rate_sigma in m/sqrt(s))."""
-    kf.predict(F=_ONE, Q=np.array([[rate_sigma**2 * dt]]))
+    """Random-walk step in place: the height variance grows by rate_sigma^2 * |dt| (rate_sigma in
+    m/sqrt(s); dt may be negative, as in predicted_xy)."""
+    kf.predict(F=_ONE, Q=np.array([[rate_sigma**2 * abs(dt)]]))
 
 
-def update_height(kf: KalmanFilter, z: float) -> None:
-    """Correct the height filter in place with a measured cluster top z (m)."""
-    kf.update(np.array([[z]]))
+def update_height(kf: KalmanFilter, z: float, r2: float | None = None) -> None:
+    """Correct the height filter in place with a measured cluster top z (m), of variance r2 (None:
+    the filter's own R)."""
+    kf.update(np.array([[z]]), R=None if r2 is None else np.array([[r2]]))
 
 
 def predicted(x: np.ndarray, p: np.ndarray, dt: float, sigma_a: float) -> tuple[np.ndarray, np.ndarray]:
     """Pure prediction of K ground states: (K, 4) means and (K, 4, 4) covariances dt seconds ahead."""
     f = transition(dt)
     return x @ f.T, f @ p @ f.T + process_noise(dt, sigma_a)
+
+
+def predicted_xy(x: np.ndarray, p: np.ndarray, dt: np.ndarray, sigma_a: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pure prediction of K ground states to D times each: the position part of `predicted`.
+
+    x (K, 4), p (K, 4, 4); dt (K, D) seconds from each state's own time, either sign (a detection
+    seen a little before the state's time is retrodicted). Returns (K, D, 2) means and (K, D, 2, 2)
+    covariances: P_pp + dt (P_pv + P_vp) + dt^2 P_vv + sigma_a^2 dt^4 / 4 I.
+    """
+    t = dt[..., None, None]
+    pv = p[:, None, :2, 2:]
+    cov = p[:, None, :2, :2] + t * (pv + pv.swapaxes(-1, -2)) + t * t * p[:, None, 2:, 2:] \
+        + (sigma_a**2 * t**4 / 4) * np.eye(2)
+    return x[:, None, :2] + x[:, None, 2:] * dt[..., None], cov

@@ -7,7 +7,15 @@ active tracks, then to lost ones, low-confidence ones only to extend active trac
 to tentative tracks), a tentative / confirmed / lost life cycle that keeps identities through
 occlusions of up to `max_lost_s`, and OC-SORT's re-update of a track found again after a gap.
 
-Reporting: `Tracker.update` returns the confirmed tracks matched in that frame. Lost (coasting)
+Time: each detection is costed and filtered at its own observation time (`Detections.time_ns`,
+the mean time of its points: unsynchronised sensors see one frame's players up to ~180 ms apart),
+so every track's filter holds its state at its last detection's time and is predicted from there.
+Height: the cluster top (a player's stature, give or take a crouch) is filtered slowly and its
+negative log-likelihood, capped for jumps and missing heads, is added to the ground-plane cost:
+it tells apart players in contact whom position alone cannot.
+
+Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
+frame's stamp. Lost (coasting)
 tracks are reported too, with state "lost", while they have gone without a detection for at most
 `report_lost_s` (default 0: never). Tentative tracks are never reported.
 """
@@ -66,7 +74,9 @@ class TrackerConfig:
     meas_ref_points: float = 20.0
     init_velocity_sigma_mps: float = 5.0
     height_sigma_m: float = 0.1
-    height_rate_sigma: float = 1.0
+    height_rate_sigma: float = 0.05
+    height_chi2_cap: float = 9.0
+    duplicate_min_dt_s: float = 0.03
     size_smoothing: float = 0.3
     oc_reupdate: bool = True
     report_lost_s: float = 0.0
@@ -88,6 +98,8 @@ class TrackerConfig:
             ("init_velocity_sigma_mps", self.init_velocity_sigma_mps > 0, "must be positive"),
             ("height_sigma_m", self.height_sigma_m > 0, "must be positive"),
             ("height_rate_sigma", self.height_rate_sigma >= 0, "must be >= 0"),
+            ("height_chi2_cap", self.height_chi2_cap >= 0, "must be >= 0"),
+            ("duplicate_min_dt_s", self.duplicate_min_dt_s >= 0, "must be >= 0"),
             ("size_smoothing", 0 < self.size_smoothing <= 1, "must lie in (0, 1]"),
             ("report_lost_s", self.report_lost_s >= 0, "must be >= 0"),
         ):
@@ -122,8 +134,9 @@ class TrackerConfig:
 @dataclass(eq=False)
 class _Track:
     track_id: int
-    kf: KalmanFilter            # ground plane [x, y, vx, vy]
-    hkf: KalmanFilter           # height
+    kf: KalmanFilter            # ground plane [x, y, vx, vy] at time t_ns
+    hkf: KalmanFilter           # height, at t_ns too
+    t_ns: int                   # time of the filters' state: the last matched detection's
     size: np.ndarray            # (3,)
     n_points: int
     confidence: float
@@ -151,7 +164,8 @@ class Tracker:
         """Advance to det.stamp_ns (after the previous frame), associate, run the life cycle.
 
         Returns, in id order, the confirmed tracks matched in this frame plus the lost tracks that
-        have gone at most report_lost_s without a detection (state "lost", predicted position).
+        have gone at most report_lost_s without a detection (state "lost"), all predicted to
+        det.stamp_ns.
         """
         cfg = self.config
         self._advance(det.stamp_ns)
@@ -165,8 +179,12 @@ class Tracker:
         m_lost, lost, high = _match(lost, det, r2, high, cfg)
         m_low, active, _ = _match(active, det, r2, low, cfg)
         m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
-        for trk, j in m_active + m_lost + m_low + m_tent:
+        matched = m_active + m_lost + m_low + m_tent
+        for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
+        # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
+        # the one a matched track explains at its own time starts no second track.
+        high = high[~_seen_twice([t for t, _ in matched if t.state == CONFIRMED], det, r2, high, cfg)]
         for trk in active + lost + tentative:
             trk.missed.append(det.stamp_ns)
             trk.detection = -1
@@ -181,32 +199,29 @@ class Tracker:
         tracks = [t for t in self._tracks if t.state != TENTATIVE]
         if not tracks:
             return np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros((0, 2, 2))
-        dt = (int(stamp_ns) - self._stamp) * 1e-9
-        if dt < 0:
+        if int(stamp_ns) < self._stamp:
             raise ValueError(f"predict: stamp_ns {stamp_ns} is before the last frame {self._stamp}")
-        x, p = kalman.predicted(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
-                                dt, self.config.accel_sigma_mps2)
-        return np.array([t.track_id for t in tracks], np.int64), x[:, :2], p[:, :2, :2]
+        x, p = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
+                                   (int(stamp_ns) - np.array([[t.t_ns] for t in tracks])) * 1e-9,
+                                   self.config.accel_sigma_mps2)
+        return np.array([t.track_id for t in tracks], np.int64), x[:, 0], p[:, 0]
 
     def _advance(self, stamp_ns: int) -> None:
-        """Predict every track to stamp_ns (variable dt) and age it by one frame."""
+        """Check that stamp_ns is after the previous frame and age every track by one frame (the
+        filters stay at their own times; they are predicted to each detection's)."""
         if self._stamp is not None and stamp_ns <= self._stamp:
             raise ValueError(f"update: stamp_ns {stamp_ns} is not after the previous frame {self._stamp}")
-        if self._tracks:
-            dt = (stamp_ns - self._stamp) * 1e-9
-            f, q = kalman.transition(dt), kalman.process_noise(dt, self.config.accel_sigma_mps2)
-            for trk in self._tracks:
-                kalman.predict_ground(trk.kf, f, q)
-                kalman.predict_height(trk.hkf, dt, self.config.height_rate_sigma)
-                trk.age += 1
+        for trk in self._tracks:
+            trk.age += 1
         self._stamp = stamp_ns
 
     def _birth(self, det: Detections, j: int, r2: float) -> _Track:
         """A tentative track on detection j, confirmed at once when min_hits is 1."""
         cfg = self.config
         kf = kalman.new_ground_filter(det.position[j, :2], r2, cfg.init_velocity_sigma_mps)
-        trk = _Track(self._next_id, kf, kalman.new_height_filter(det.position[j, 2], cfg.height_sigma_m),
-                     det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), det.stamp_ns,
+        t = int(det.time_ns[j])
+        trk = _Track(self._next_id, kf, kalman.new_height_filter(det.position[j, 2], cfg.height_sigma_m), t,
+                     det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), t,
                      det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
                      state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j)
         self._next_id += 1
@@ -215,24 +230,36 @@ class Tracker:
 
 def gated_cost(mean: np.ndarray, cov: np.ndarray, gate_m: np.ndarray, z: np.ndarray, r2: np.ndarray,
                chi2_gate: float) -> np.ndarray:
-    """(T, D) association costs of detections to predicted tracks, inf outside the gates.
+    """(T, D) association costs of detections to tracks predicted to each detection's time, inf
+    outside the gates.
 
-    mean: (T, 2) predicted x, y; cov: (T, 2, 2) their covariances; gate_m: (T,) hard distance gates;
-    z: (D, 2) detected x, y; r2: (D,) their per-axis variances. With the innovation covariance
-    S = cov + r2 * I and d the innovation, a pair passes when d^T S^-1 d <= chi2_gate and
-    |d| <= gate_m. The cost is the Gaussian negative log-likelihood d^T S^-1 d + ln det S: the
+    mean: (T, D, 2) predicted x, y; cov: (T, D, 2, 2) their covariances; gate_m: (T,) hard distance
+    gates; z: (D, 2) detected x, y; r2: (D,) their per-axis variances. With the innovation
+    covariance S = cov + r2 * I and d the innovation, a pair passes when d^T S^-1 d <= chi2_gate
+    and |d| <= gate_m. The cost is the Gaussian negative log-likelihood d^T S^-1 d + ln det S: the
     Mahalanobis distance alone would let a long-lost track, whose S is wide, take the detection
     of a nearby well-tracked player.
     """
-    dx = z[None, :, 0] - mean[:, None, 0]
-    dy = z[None, :, 1] - mean[:, None, 1]
-    a = cov[:, None, 0, 0] + r2[None, :]
-    b = cov[:, None, 0, 1]
-    c = cov[:, None, 1, 1] + r2[None, :]
+    dx = z[None, :, 0] - mean[..., 0]
+    dy = z[None, :, 1] - mean[..., 1]
+    a = cov[..., 0, 0] + r2[None, :]
+    b = cov[..., 0, 1]
+    c = cov[..., 1, 1] + r2[None, :]
     det = a * c - b * b
     m2 = (c * dx * dx - 2 * b * dx * dy + a * dy * dy) / det
     ok = (m2 <= chi2_gate) & (dx * dx + dy * dy <= gate_m[:, None] ** 2)
     return np.where(ok, m2 + np.log(det), np.inf)
+
+
+def height_cost(h: np.ndarray, h_var: np.ndarray, z: np.ndarray, r2: np.ndarray, chi2_cap: float) -> np.ndarray:
+    """(T, D) negative log-likelihood of detected tops z (D,), variances r2 (D,), under track
+    heights h (T, D) with variances h_var (T, D): min(dz^2 / S, chi2_cap) + ln S, S = h_var + r2.
+
+    The cap bounds what a jump, a crouch or a cluster missing its head costs: height then only
+    breaks near-ties of position, as between players in contact.
+    """
+    var = h_var + r2[None, :]
+    return np.minimum((z[None, :] - h) ** 2 / var, chi2_cap) + np.log(var)
 
 
 def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -256,48 +283,85 @@ def _match(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarra
     unmatched detection indices)."""
     if not tracks or idx.size == 0:
         return [], tracks, idx
-    mean = np.array([t.kf.x[:2, 0] for t in tracks])
-    cov = np.array([t.kf.P[:2, :2] for t in tracks])
-    # The hard gate widens with the time a track has coasted: a hidden player may have turned.
-    coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
-    gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
-    rows, cols = assign(gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate))
+    rows, cols = assign(_cost(tracks, det, r2, idx, cfg))
     matched = set(rows.tolist())
     return ([(tracks[r], int(idx[c])) for r, c in zip(rows, cols)],
             [t for i, t in enumerate(tracks) if i not in matched], np.delete(idx, cols))
 
 
+def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
+    """(T, len(idx)) costs: each track predicted to each detection's own time, ground plane
+    (gated_cost) plus height (height_cost)."""
+    dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
+    mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
+                                    dt, cfg.accel_sigma_mps2)
+    # The hard gate widens with the time a track has coasted: a hidden player may have turned.
+    coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
+    gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
+    h = np.array([[t.hkf.x[0, 0], t.hkf.P[0, 0]] for t in tracks])
+    return gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
+        + height_cost(np.broadcast_to(h[:, :1], dt.shape), h[:, 1:] + cfg.height_rate_sigma**2 * np.abs(dt),
+                      det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap)
+
+
+def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig
+                ) -> np.ndarray:
+    """(len(idx),) bool: detections det[idx] inside the gates of a confirmed track just corrected
+    with a detection seen at least duplicate_min_dt_s earlier or later (so by another sensor's
+    sweep). A tentative track's velocity is too uncertain to tell a second player from a runner."""
+    if not tracks or idx.size == 0:
+        return np.zeros(idx.size, bool)
+    dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9
+    mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
+                                    dt, cfg.accel_sigma_mps2)
+    inside = np.isfinite(gated_cost(mean, cov, np.full(len(tracks), cfg.gate_m), det.position[idx, :2], r2[idx],
+                                    cfg.chi2_gate))
+    return (inside & (np.abs(dt) >= cfg.duplicate_min_dt_s)).any(0)
+
+
+def _height_var(n_points: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
+    """(D,) variance of detected tops from (D,) point counts: height_sigma_m, larger for sparse
+    clusters (whose head may be between scan lines) as measurement_var."""
+    return kalman.measurement_var(n_points, cfg.height_sigma_m, cfg.meas_ref_points)
+
+
 def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig) -> None:
-    """Update trk with detection j (its position variance r2) and run its life cycle forward."""
-    z = det.position[j, :2]
+    """Update trk with detection j (its position variance r2) at its time and run its life cycle
+    forward."""
+    z, t = det.position[j, :2], int(det.time_ns[j])
+    dt = (t - trk.t_ns) * 1e-9
     if trk.missed and cfg.oc_reupdate:
-        _reupdate(trk, z, det.stamp_ns, r2, cfg)
+        _reupdate(trk, z, t, r2, cfg)
+    else:
+        kalman.predict_ground(trk.kf, kalman.transition(dt), kalman.process_noise(dt, cfg.accel_sigma_mps2))
     kalman.update_ground(trk.kf, z, r2)
-    kalman.update_height(trk.hkf, det.position[j, 2])
+    kalman.predict_height(trk.hkf, dt, cfg.height_rate_sigma)
+    kalman.update_height(trk.hkf, det.position[j, 2], float(_height_var(det.n_points[j:j + 1], cfg)[0]))
     trk.size = trk.size + cfg.size_smoothing * (det.size[j] - trk.size)
     trk.n_points, trk.confidence = int(det.n_points[j]), float(det.confidence[j])
     trk.hits += 1
-    trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = det.stamp_ns, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
+    trk.t_ns = t
+    trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = t, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
     trk.missed = []
     trk.detection = j
     if trk.state == LOST or trk.hits >= cfg.min_hits:
         trk.state = CONFIRMED
 
 
-def _reupdate(trk: _Track, z: np.ndarray, stamp_ns: int, r2: float, cfg: TrackerConfig) -> None:
+def _reupdate(trk: _Track, z: np.ndarray, t_ns: int, r2: float, cfg: TrackerConfig) -> None:
     """OC-SORT: rewind the ground filter to the last observation and run it along the straight
     line from there to z, one virtual observation (variance r2) per coasted frame, then predict to
-    stamp_ns, ready for the real update.
+    t_ns, ready for the real update.
 
     After a long coast the covariance has grown so that one real update turns the whole position
     jump into velocity and overshoots a turn; the virtual path spreads it over the gap.
     """
     trk.kf.x, trk.kf.P = trk.obs_x.copy(), trk.obs_p.copy()
-    t_prev, span = trk.obs_stamp, stamp_ns - trk.obs_stamp
-    for t in trk.missed + [stamp_ns]:
+    t_prev, span = trk.obs_stamp, t_ns - trk.obs_stamp
+    for t in [m for m in trk.missed if trk.obs_stamp < m < t_ns] + [t_ns]:
         dt = (t - t_prev) * 1e-9
         kalman.predict_ground(trk.kf, kalman.transition(dt), kalman.process_noise(dt, cfg.accel_sigma_mps2))
-        if t != stamp_ns:
+        if t != t_ns:
             kalman.update_ground(trk.kf, trk.obs_xy + (z - trk.obs_xy) * ((t - trk.obs_stamp) / span), r2)
         t_prev = t
 
@@ -306,7 +370,7 @@ def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
     """Keep a track matched this frame, a tentative one that can still reach min_hits within its
     first confirm_window frames, a lost one that has gone at most max_lost_s without a detection
     (it can still be re-found in the next frame)."""
-    if trk.obs_stamp == stamp_ns:
+    if trk.detection >= 0:
         return True
     if trk.state == TENTATIVE:
         return trk.hits + cfg.confirm_window - trk.age >= cfg.min_hits
@@ -315,12 +379,13 @@ def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
 
 def _reported(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
     if trk.state == CONFIRMED:
-        return trk.obs_stamp == stamp_ns
+        return trk.detection >= 0
     return trk.state == LOST and (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.report_lost_s
 
 
 def _state(trk: _Track, stamp_ns: int) -> TrackState:
-    x = trk.kf.x[:, 0]
+    """The track as reported for the frame at stamp_ns: its filter predicted there."""
+    x = kalman.transition((stamp_ns - trk.t_ns) * 1e-9) @ trk.kf.x[:, 0]
+    since = 0.0 if trk.detection >= 0 else (stamp_ns - trk.obs_stamp) * 1e-9
     return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
-                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, (stamp_ns - trk.obs_stamp) * 1e-9,
-                      trk.detection)
+                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, since, trk.detection)
