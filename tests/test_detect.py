@@ -171,7 +171,9 @@ def test_raised_arm_is_not_a_second_player():
 
 def test_tracker_predictions_split_what_geometry_cannot():
     pts = np.concatenate([person(0.0, 0.0), person(0.28, 0.0)])  # heads too close to be two peaks
-    cfg = DetectorConfig()
+    # 0.64 m across, the pair is below the default predicted_min_extent_m (one body's width plus
+    # margin), so the rule is off here; the next test holds it.
+    cfg = DetectorConfig(predicted_min_extent_m=0.0)
     assert len(find_players(pts, cfg).detections.n_points) == 1
     d = find_players(pts, cfg, predicted=np.array([[0.0, 0.05], [0.3, -0.05], [20.0, 0.0]])).detections
     assert len(d.n_points) == 2
@@ -183,17 +185,21 @@ def test_predictions_split_off_a_player_hidden_behind_his_partner():
     # body: under a fifth of the cluster and no legs, which the head-peak rules would drop.
     front = person(0.0, 0.0, n=300)
     rng = np.random.default_rng(3)
-    behind = np.column_stack([0.45 + rng.normal(0, 0.05, 12), rng.normal(0, 0.08, 12), rng.uniform(0.9, 1.8, 12)])
+    behind = np.column_stack([0.5 + rng.normal(0, 0.05, 12), rng.normal(0, 0.08, 12), rng.uniform(0.9, 1.8, 12)])
     pts = np.concatenate([front, behind])
     cfg = DetectorConfig()
-    pred = np.array([[0.0, 0.0], [0.45, 0.0]])
+    pred = np.array([[0.0, 0.0], [0.5, 0.0]])
     d = find_players(pts, cfg, predicted=pred).detections
     assert len(d.n_points) == 2
-    assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.45], atol=0.1)
+    assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.5], atol=0.1)
     assert sorted(d.n_points.tolist()) == [12, 300]
     # With the head-peak rules for its parts, the hidden player stays merged.
     strict = DetectorConfig(predicted_part_min_points=int(0.2 * len(pts)) + 1, predicted_part_max_bottom_m=0.5)
     assert len(find_players(pts, strict, predicted=pred).detections.n_points) == 1
+    # Two tracks on one player (0.36 m across) do not split him between them.
+    assert len(find_players(front, cfg, predicted=np.array([[-0.1, 0.0], [0.3, 0.0]])).detections.n_points) == 1
+    assert len(find_players(front, DetectorConfig(predicted_min_extent_m=0.0),
+                            predicted=np.array([[-0.1, 0.0], [0.3, 0.0]])).detections.n_points) == 2
     # Time stamps: each detection's mean point time.
     t = np.concatenate([np.full(300, 1_000), np.full(12, 2_000)]).astype(np.int64)
     d = find_players(pts, cfg, predicted=pred, time_ns=t, stamp_ns=1_500).detections

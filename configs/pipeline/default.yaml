@@ -63,10 +63,13 @@ detector:
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
   # more predictions than height peaks is split by the nearest prediction. Such a part needs only
   # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
-  # behind his partner shows a few points of his head and shoulders.
+  # behind his partner shows a few points of his head and shoulders. The cluster must reach
+  # predicted_min_extent_m along the line through the predictions: one body is about 0.5 m across,
+  # and two tracks on one player would otherwise keep splitting him between them.
   predicted_radius_m: 0.3
   predicted_part_min_points: 3
   predicted_part_max_bottom_m: 1.0
+  predicted_min_extent_m: 0.7
   # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
   # reliable_points or more: a far player's few returns may all be below the chest; the low bound
   # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer

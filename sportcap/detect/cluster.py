@@ -213,14 +213,16 @@ def cluster(
     predicted_radius_m: float = 0.3,
     predicted_part_min_points: int = 3,
     predicted_part_max_bottom_m: float = 1.0,
+    predicted_min_extent_m: float = 0.7,
 ) -> tuple[np.ndarray, int]:
     """Clusters of (M, 2) ground-plane points with heights (M,) from sensors (M,) (small ints; None:
     one sensor): (M,) int32 cluster per point, count.
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
     separated height peaks (see split_seeds) is split among its peaks; one with more (K, 2)
-    `predicted` positions (within `predicted_radius_m`) than the parts its peaks gave is split
-    among those instead, by the nearest, if that gives more parts. A part of a peak split keeps at
+    `predicted` positions (within `predicted_radius_m`) than the parts its peaks gave, and that
+    reaches `predicted_min_extent_m` along the line through the two farthest apart (one body does
+    not), is split among those instead, by the nearest, if that gives more parts. A part of a peak split keeps at
     least `part_min_fraction` of the component's points and one below `part_max_bottom_m`, or its
     seed is dropped; a part of a split among predictions needs only `predicted_part_min_points`
     points and one below `predicted_part_max_bottom_m`: the tracker knows two players are there,
@@ -255,8 +257,8 @@ def cluster(
         for k in np.unique(at[at >= 0]):
             here = pred[at == k]
             have = int(parts[k].max()) + 1 if k in parts else 1
-            if len(here) > have:  # more players predicted than the heads split off
-                idx = members(k)
+            idx = members(k)
+            if len(here) > have and _extent(xy[idx], here) >= predicted_min_extent_m:
                 split = voronoi(xy[idx], z[idx], here, predicted_part_min_points, predicted_part_max_bottom_m)
                 if split.max() + 1 > have:
                     parts[k] = split
@@ -267,6 +269,15 @@ def cluster(
         out[idx[part > 0]] = n + part[part > 0] - 1
         n += int(part.max())
     return out.astype(np.int32), int(n)
+
+
+def _extent(xy: np.ndarray, seeds: np.ndarray) -> float:
+    """Extent (m) of (M, 2) points along the line through the two farthest apart of (S, 2) seeds."""
+    d = np.linalg.norm(seeds[:, None] - seeds[None], axis=-1)
+    i, j = np.unravel_index(d.argmax(), d.shape)
+    u = (seeds[j] - seeds[i]) / max(d[i, j], 1e-9)
+    t = xy @ u
+    return float(t.max() - t.min())
 
 
 @dataclass(frozen=True)

@@ -58,6 +58,7 @@ class DetectorConfig:
     predicted_radius_m: float = 0.3
     predicted_part_min_points: int = 3
     predicted_part_max_bottom_m: float = 1.0
+    predicted_min_extent_m: float = 0.7
     min_points: int = 3
     reliable_points: int = 10
     min_top_m: float = 0.5
@@ -118,7 +119,8 @@ _BOUNDS = {  # keys whose values must lie in [lo, hi]; the others may be any num
     "link_m": (0.0, 2.0), "peak_radius_m": (0.01, 2.0), "peak_min_z_m": (0.0, _INF), "peak_min_sep_m": (0.0, _INF),
     "peak_min_dip_m": (0.0, _INF), "head_radius_m": (0.01, 1.0), "split_min_points": (0, _INF),
     "part_min_fraction": (0.0, 0.5), "predicted_radius_m": (0.0, 5.0),
-    "predicted_part_min_points": (1, _INF), "predicted_part_max_bottom_m": (0.0, _INF), "min_points": (1, _INF),
+    "predicted_part_min_points": (1, _INF), "predicted_part_max_bottom_m": (0.0, _INF),
+    "predicted_min_extent_m": (0.0, _INF), "min_points": (1, _INF),
     "reliable_points": (0, _INF), "max_width_m": (0.0, _INF), "max_length_m": (0.0, _INF),
     "thin_min_length_m": (0.0, _INF), "thin_max_width_m": (0.0, _INF), "confidence_points": (1e-3, _INF),
 }
@@ -213,7 +215,7 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         split_min_points=cfg.split_min_points, part_min_fraction=cfg.part_min_fraction,
         part_max_bottom_m=cfg.part_max_bottom_m, predicted=predicted,
         predicted_radius_m=cfg.predicted_radius_m, predicted_part_min_points=cfg.predicted_part_min_points,
-        predicted_part_max_bottom_m=cfg.predicted_part_max_bottom_m,
+        predicted_part_max_bottom_m=cfg.predicted_part_max_bottom_m, predicted_min_extent_m=cfg.predicted_min_extent_m,
     )
     t = _lap(ms, "cluster", t)
     s = shapes(points, label, n)
