@@ -21,13 +21,13 @@ data:
   sensors: [os1-128-1024, os1-128-2048, os1-64-1024]
   max_occluders: 3
   max_views: 3
-  train_windows: 16000
+  train_windows: 12000
   val_windows: 800
   shards: 2
 train:
   seed: 0
   batch: 16
   lr: 0.001
-  steps: 3000
+  steps: 5000
   val_every: 500
   threads: 1

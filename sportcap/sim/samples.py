@@ -124,12 +124,12 @@ class PersonWindows(torch.utils.data.IterableDataset):
             window = library.mirror(window)
         return window.pose().reshape(T, -1), window.transl.copy(), window
 
-    def _near_rays(self, spec, pattern, az, el, origin, d, phi, rng) -> np.ndarray:
-        """Directions (R x 3) of the rays of a sensor at `origin` aimed near a person d metres away
-        at azimuth phi (a 1.2 m-radius cylinder, ground to 2.5 m); the sensor is tilted so the person
-        sits inside its vertical field of view, as a rig would be."""
+    def _near_rays(self, pattern, az, el, origin, tilt, target) -> np.ndarray:
+        """Directions (R x 3) of the rays of a sensor at `origin` (pitched up by `tilt` radians)
+        aimed near a person standing at `target` (xy): a 1.2 m-radius cylinder, ground to 2.5 m."""
         h = float(origin[2])
-        tilt = np.arctan2(1.0 - h, d) + rng.normal(0, np.radians(3))
+        rel = np.asarray(target, np.float64) - origin[:2]
+        d, phi = max(float(np.linalg.norm(rel)), 0.5), float(np.arctan2(rel[1], rel[0]))
         el = el + tilt
         near_d = max(d - 1.5, 0.5)
         half = np.arctan2(1.2, max(d - 1.2, 0.5))
@@ -189,21 +189,24 @@ class PersonWindows(torch.utils.data.IterableDataset):
             out = self.model(f32(pose[:, :3]), f32(pose[:, 3:]), betas, f32(np.concatenate([b[1] for b in bodies])))
         verts = out.vertices.numpy().reshape(1 + k, T, -1, 3)
         # 2. the views: this sensor at the origin, and up to max_views - 1 more of the same kind
-        # around the person (rigs surround the pitch; the pipeline merges every sensor's points)
-        views = [(np.array([0.0, 0.0, h]), target, d, phi)]
+        # around the person (rigs surround the pitch; the pipeline merges every sensor's points).
+        # Each is pitched so the person sits inside its vertical field of view, as a rig would be.
+        origins = [np.array([0.0, 0.0, h])]
         for _ in range(int(rng.integers(1, cfg.max_views + 1)) - 1):
             dv = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
             psi = rng.uniform(-np.pi, np.pi)
-            o = np.array([target[0] + dv * np.cos(psi), target[1] + dv * np.sin(psi), rng.uniform(*cfg.sensor_height_m)])
-            views.append((o, target, dv, np.arctan2(target[1] - o[1], target[0] - o[0])))
-        rays = [self._near_rays(spec, pattern, az, el, o, dv, ph, rng) for o, _, dv, ph in views]
+            origins.append(np.array([target[0] + dv * np.cos(psi), target[1] + dv * np.sin(psi), rng.uniform(*cfg.sensor_height_m)]))
+        tilts = [np.arctan2(1.0 - o[2], np.linalg.norm(target - o[:2])) + rng.normal(0, np.radians(3)) for o in origins]
+        # the person moves (a run covers 3 m in a window): rays and crop follow its pelvis each frame
+        track = out.joints.numpy().reshape(1 + k, T, 24, 3)[0, :, 0, :2].astype(np.float64)
         pts = np.zeros((T, cfg.max_points, 3), np.float32)
         part = np.full((T, cfg.max_points), BACKGROUND, np.int64)
         anchor = np.full((T, cfg.max_points), -1, np.int64)
         mask = np.zeros((T, cfg.max_points), bool)
         for t in range(T):
             caster.set_bodies(verts[:, t])
-            got = [self._hits(caster, spec, o, dirs, target, rng) for (o, *_), dirs in zip(views, rays)]
+            got = [self._hits(caster, spec, o, self._near_rays(pattern, az, el, o, tilt, track[t]), track[t], rng)
+                   for o, tilt in zip(origins, tilts)]
             p = np.concatenate([g[0] for g in got])
             body_hit = np.concatenate([g[1] for g in got])
             vert = np.concatenate([g[2] for g in got])
@@ -224,7 +227,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             "global_orient": f32(pose[:T, :3]), "body_pose": f32(pose[:T, 3:]),
             "betas": f32(bodies[0][2]), "transl": f32(bodies[0][1]),
             "distance": torch.tensor(d, dtype=torch.float32), "occluders": torch.tensor(k),
-            "sensor": torch.tensor(cfg.sensors.index(name)), "views": torch.tensor(len(views)),
+            "sensor": torch.tensor(cfg.sensors.index(name)), "views": torch.tensor(len(origins)),
         }
 
 

@@ -166,11 +166,11 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         opt.step()
         step += 1
         if step % 50 == 0:
-            log.write(json.dumps({"step": step, "loss": float(loss), **{k: float(v) for k, v in parts.items()}}) + "\n")
+            log.write(json.dumps({"step": step, "loss": float(loss.detach()), **{k: float(v.detach()) for k, v in parts.items()}}) + "\n")
             log.flush()
             if progress:
                 rate = (step - step0) / (time.monotonic() - t0)
-                print(f"  step {step}/{t['steps']}  loss {float(loss):.3f}  {rate:.2f} steps/s  {(t['steps'] - step) / rate / 60:.1f} min left", flush=True)
+                print(f"  step {step}/{t['steps']}  loss {float(loss.detach()):.3f}  {rate:.2f} steps/s  {(t['steps'] - step) / rate / 60:.1f} min left", flush=True)
         if step % t["val_every"] == 0 or step == t["steps"]:
             m = evaluate(model, va, body.to(device), vertices=False)
             history.append({"step": step, **m})

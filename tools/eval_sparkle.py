@@ -1,0 +1,69 @@
+"""Sparkle's ablations and the direct-regression baseline on held-out trials (the README's pose table).
+
+    python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data [--max-distance 30]
+
+Every row runs on the same cached validation windows (CMU trials never trained on, simulated
+OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
+Ablations switch modules off at inference in one trained model (Sparkle.forward's `ablate`),
+not retrained per row as the paper's Table 5 is: they measure what each stage contributes to
+this model, not what a model trained without it would reach. Prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+
+from sportcap.body.model import load_body_model
+from sportcap.sparkle import checkpoint, data
+from sportcap.sparkle.validate import evaluate
+
+ROWS = [
+    ("Sparkle (ours, cpu model)", "sparkle", frozenset()),
+    ("  w/o PST offset (initial joints)", "sparkle", frozenset({"offset"})),
+    ("  w/o SAE refinement (linear anchors J M_J2A)", "sparkle", frozenset({"sae"})),
+    ("  w/o SSS refinement (swing-twist only, mean shape)", "sparkle", frozenset({"refine"})),
+    ("Direct regression (LiveHPS-style), same data and steps", "baseline", frozenset()),
+]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sparkle", required=True, type=Path)
+    p.add_argument("--baseline", type=Path, default=None)
+    p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder (val_*.npz are used)")
+    p.add_argument("--max-distance", type=float, default=30.0)
+    p.add_argument("--json", type=Path, default=None, help="also write the rows here")
+    a = p.parse_args(argv)
+    torch.set_num_threads(1)
+    try:
+        windows = data.Windows(data.read(sorted(a.data.glob("val_*.npz"))), augment=False)
+        models = {"sparkle": checkpoint.load(a.sparkle)[0]}
+        if a.baseline:
+            models["baseline"] = checkpoint.load(a.baseline)[0]
+    except (ValueError, OSError) as e:
+        print(f"eval_sparkle: {e}", file=sys.stderr)
+        return 1
+    body = load_body_model()
+    rows = []
+    for name, which, ablate in ROWS:
+        if which in models:
+            m = evaluate(models[which], windows, body, ablate=ablate, max_distance_m=a.max_distance)
+            rows.append({"row": name.strip(), **m})
+    print(f"held-out windows within {a.max_distance:g} m: {rows[0]['person_frames']} person-frames\n")
+    print("| model | J Err(L) mm | V Err(L) mm | J Err(G) mm | V Err(G) mm | Ang Err deg | Sparkle joints J Err(L) / (G) mm |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['row']} | {r['j_err_l']:.1f} | {r['v_err_l']:.1f} | {r['j_err_g']:.1f} | {r['v_err_g']:.1f} | {r['ang_err']:.1f} | "
+              f"{r['sparkle_j_err_l']:.1f} / {r['sparkle_j_err_g']:.1f} |")
+    if a.json:
+        a.json.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
