@@ -40,6 +40,16 @@ def test_more_views_see_more_of_the_person():
     assert np.mean([on(s) for s in three]) > 1.5 * np.mean([on(s) for s in one])
 
 
+def test_a_moving_person_stays_in_view():
+    """Regression: rays were aimed at where the window started, so a runner left them mid-window."""
+    ds = PersonWindows(SampleConfig(seed=1, window=8, distance_m=(10.0, 10.0), max_views=1, max_occluders=0, sensors=("os1-128-1024",)))
+    movers = [s for s in _take(ds, 12) if float((s["joints"][-1, 0, :2] - s["joints"][0, 0, :2]).norm()) > 0.9]
+    assert movers
+    for s in movers:
+        on = (s["mask"] & (s["part"] < BACKGROUND)).sum(1)
+        assert int(on.min()) >= 0.5 * int(on[0]) > 0
+
+
 def test_same_seed_same_samples_and_distance_spread():
     a = _take(PersonWindows(SampleConfig(seed=3, window=2)), 12)
     b = _take(PersonWindows(SampleConfig(seed=3, window=2)), 12)
