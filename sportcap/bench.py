@@ -129,3 +129,39 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
         print(f"{r['scenario']:8s} {r['seed']:5d} {r['tracker']:9s} {r['mota']:6.3f} {r['idf1']:6.3f} {r['hota']:6.3f} {r['deta']:6.3f} "
               f"{r['assa']:6.3f} {r['num_switches']:5d} {r['num_false_positives']:6d} {r['num_misses']:6d} {r['frames_per_s']:6.1f}")
     return rows
+
+
+def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: int = 5, threads: int = 1,
+               configs=("cpu", "paper")) -> list[dict]:
+    """Sparkle inference (estimate: FPS, network, swing-twist, SMPL outputs) for one batch of
+    `players` windows, per model config and device (the GPU too when there is one). Random weights:
+    the cost does not depend on them. Person-frames/s = players x window / time."""
+    from sportcap.sparkle.estimate import estimate
+    from sportcap.sparkle.train import TrainConfig
+    from sportcap.sim.config import find_config
+
+    torch.set_num_threads(threads)
+    body = load_body_model().data
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    g = torch.Generator().manual_seed(0)
+    pts = torch.randn(players, window, points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
+    mask = torch.ones(players, window, points, dtype=torch.bool)
+    rows = []
+    print(f"{players} players x {window} frames x {points} points, {threads} CPU thread(s), median of {repeats}")
+    print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
+    for name in configs:
+        model = TrainConfig.load(find_config("model", name)).build_model(body)
+        n = sum(p.numel() for p in model.parameters())
+        for dev in devices:
+            m, p, k = model.to(dev), pts.to(dev), mask.to(dev)
+
+            def run():
+                estimate(m, p, k)
+                if dev == "cuda":
+                    torch.cuda.synchronize()
+
+            ms = _median_ms(run, repeats)
+            pf = players * window / ms * 1000
+            rows.append({"config": name, "parameters": n, "device": dev, "ms": ms, "person_frames_per_s": pf})
+            print(f"{name:>7s} {n:11,d} {dev:>7s} {ms:9.1f} {pf:16.0f} {pf / players:23.1f}")
+    return rows

@@ -134,6 +134,13 @@ def _train(args) -> int:
     return 0
 
 
+def _bench_pose(args) -> int:
+    from sportcap.bench import bench_pose
+
+    bench_pose(players=args.players, configs=tuple(args.configs), threads=args.threads)
+    return 0
+
+
 def _bench_samples(args) -> int:
     from sportcap.bench import bench_samples
 
@@ -277,6 +284,11 @@ def build_parser() -> argparse.ArgumentParser:
     bs = b.add_parser("samples", help="Sparkle training samples per second (in-process and 2 workers)")
     bs.add_argument("--seconds", type=float, default=20.0, help="time per measurement (default 20)")
     bs.set_defaults(func=_bench_samples)
+    bp = b.add_parser("pose", help="Sparkle inference speed per model config (cpu, paper) on the CPU and any GPU")
+    bp.add_argument("--players", type=int, default=22, help="windows in the batch (default 22)")
+    bp.add_argument("--configs", nargs="+", default=["cpu", "paper"], help="model configs (default: cpu paper)")
+    bp.add_argument("--threads", type=int, default=1, help="CPU threads (default 1)")
+    bp.set_defaults(func=_bench_pose)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
     bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")
     bt.add_argument("--seeds", type=int, nargs="+", default=[101, 102], help="simulation seeds (default 101 102; the tests use others)")
