@@ -206,6 +206,38 @@ def test_predictions_split_off_a_player_hidden_behind_his_partner():
     assert d.stamp_ns == 1_500 and sorted(d.time_ns.tolist()) == [1_000, 2_000]
 
 
+def test_predictions_overrule_a_peak_split_that_cuts_off_an_arm():
+    # Regression (corner seed 101, frame 368): a tall player holds a hand out and up on one side,
+    # with a leg stepping out under it, and a partner stands hidden behind his other shoulder. The
+    # hand passes for a second head: the head-peak split gives a body (with the partner) and an
+    # arm. The two tracks there know better.
+    rng = np.random.default_rng(5)
+    t = rng.uniform(0, 1, 20)
+    arm = np.column_stack([-0.2 - 0.3 * t, rng.normal(0, 0.03, 20), 1.25 + rng.normal(0, 0.02, 20)])
+    hand = np.column_stack([-0.65 + rng.normal(0, 0.03, 8), rng.normal(0, 0.03, 8), rng.uniform(1.4, 1.6, 8)])
+    leg = np.column_stack([-0.45 + rng.normal(0, 0.03, 20), rng.normal(0, 0.05, 20), rng.uniform(0.05, 0.8, 20)])
+    behind = np.column_stack([0.5 + rng.normal(0, 0.05, 12), rng.normal(0, 0.08, 12), rng.uniform(0.9, 1.75, 12)])
+    pts = np.concatenate([person(0.0, 0.0, 1.85, n=120, rng=rng), arm, hand, leg, behind])
+    cfg = DetectorConfig()
+    alone = find_players(pts, cfg).detections
+    assert np.allclose(np.sort(alone.position[:, 0]), [-0.48, 0.02], atol=0.05)  # an arm and a body
+    d = find_players(pts, cfg, predicted=np.array([[0.0, 0.0], [0.5, 0.0]])).detections
+    assert len(d.n_points) == 2 and np.allclose(np.sort(d.position[:, 0]), [-0.1, 0.5], atol=0.05)
+    assert sorted(d.n_points.tolist()) == [12, len(pts) - 12]
+    # Where peaks and predictions agree, the predictions give the same two players.
+    pair = np.concatenate([person(0.0, 0.0, rng=rng), person(0.5, 0.0, rng=rng)])
+    both = find_players(pair, cfg, predicted=np.array([[0.0, 0.0], [0.5, 0.0]])).detections
+    assert np.allclose(np.sort(both.position[:, 0]), [0.0, 0.5], atol=0.12)
+
+
+def test_a_keeper_seen_by_two_points_is_a_low_confidence_detection():
+    # Regression (corner seeds 101-104): a keeper in his goal, below the near sensor's view, shows
+    # 2-6 points; at two he was dropped. Two points only extend a track (below high_thresh).
+    d = find_players(np.array([[52.9, 3.1, 1.2], [52.95, 3.15, 1.45]]), DetectorConfig()).detections
+    assert len(d.n_points) == 1 and d.n_points[0] == 2 and 0.1 < d.confidence[0] < 0.5
+    assert len(find_players(np.array([[52.9, 3.1, 1.2]]), DetectorConfig()).detections.n_points) == 0
+
+
 def test_far_player_in_a_few_scan_lines_is_one_detection():
     lines = [np.column_stack([np.full(5, 0.3 * i), np.zeros(5), np.linspace(0.2, 1.75, 5)]) for i in range(3)]
     d = find_players(np.concatenate(lines), DetectorConfig()).detections

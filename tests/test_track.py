@@ -375,6 +375,7 @@ def test_config_file_is_the_defaults():
     ({"gate_m": "2"}, "gate_m"),
     ({"min_hits": 0}, "min_hits"),
     ({"low_thresh": 0.8}, "low_thresh"),
+    ({"confidence_weight": -1.0}, "confidence_weight"),
     ({"confirm_window": 2}, "confirm_window"),
 ])
 def test_config_errors_name_the_key(bad, key):

@@ -92,3 +92,39 @@ def test_height_tells_apart_players_in_contact():
         total[True] += switches(Tracker(), truth, frames)
         total[False] += switches(Tracker(TrackerConfig(height_chi2_cap=0.0)), truth, frames)  # position only
     assert total[True] <= 2 and total[False] >= 10, total
+
+
+def contact_frame(stamp_ns, a, b):
+    """Detections of two players in contact, each (x, y, top, n_points, confidence)."""
+    rows = np.array([a, b], np.float64)
+    return Detections(stamp_ns, np.column_stack([rows[:, :2], rows[:, 2]]), np.tile([0.5, 0.4, 1.6], (2, 1)),
+                      rows[:, 3].astype(np.int64), rows[:, 4])
+
+
+def test_a_track_keeps_its_own_detection_just_below_high_thresh():
+    # Regression (corner seed 101, frame 126): a short player (1.45 m) at x = 0 and a tall one
+    # (1.80 m) at x = 0.5, both seen by a handful of points. One frame the short one's cluster has
+    # 4 points (confidence 0.45, low) and the tall one's 5 (0.55, high) but lost his head, so its
+    # top is the short one's height. Matching high-confidence detections first gave it to the short
+    # player's track and the leftover low one to the tall player's: a swap.
+    trk = Tracker()
+    for k in range(10):
+        out = trk.update(contact_frame(k * STEP_NS, (0.0, 0.0, 1.45, 20, 0.95), (0.5, 0.0, 1.80, 20, 0.95)))
+    assert [s.track_id for s in out] == [1, 2]
+    out = trk.update(contact_frame(10 * STEP_NS, (0.05, 0.0, 1.45, 4, 0.45), (0.30, 0.0, 1.45, 5, 0.55)))
+    assert {s.track_id: s.detection for s in out} == {1: 0, 2: 1}
+
+
+def test_confidence_weighs_in_association():
+    # A track at the origin; its player's confident detection 0.15 m off and a low-confidence
+    # blob (clutter, confidence 0.12) 0.05 m off. By position alone the track takes the blob.
+    def frame(k):
+        return Detections(k * STEP_NS, np.array([[0.15, 0.0, 1.8], [0.05, 0.0, 1.8]]), np.tile([0.5, 0.4, 1.8], (2, 1)),
+                          np.array([40, 40]), np.array([0.95, 0.12]))
+    taken = {}
+    for weight in (TrackerConfig().confidence_weight, 0.0):
+        trk = Tracker(TrackerConfig(confidence_weight=weight))
+        for k in range(5):
+            trk.update(detections(k * STEP_NS, [[0.0, 0.0]], 1.8))
+        taken[weight] = [s.detection for s in trk.update(frame(5))]
+    assert taken == {3.0: [0], 0.0: [1]}

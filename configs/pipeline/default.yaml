@@ -61,7 +61,8 @@ detector:
   part_min_fraction: 0.2
   part_max_bottom_m: 0.5
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
-  # more predictions than height peaks is split by the nearest prediction. Such a part needs only
+  # two or more, and at least as many as its height peaks gave parts, is split by the nearest
+  # prediction (a hand held out beside the head passes for a second head). Such a part needs only
   # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
   # behind his partner shows a few points of his head and shoulders. The cluster must reach
   # predicted_min_extent_m along the line through the predictions: one body is about 0.5 m across,
@@ -74,8 +75,9 @@ detector:
   # reliable_points or more: a far player's few returns may all be below the chest; the low bound
   # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
   # than max_length_m along it (unsynchronised sensors see a runner up to 0.9 m apart in a frame);
-  # long and thin (a crossbar, a net's edge).
-  min_points: 3
+  # long and thin (a crossbar, a net's edge). A keeper in his goal, below the near sensor's
+  # view, shows 2-6 points; a 2-point cluster's confidence (at most 0.28) only lets it extend a track.
+  min_points: 2
   reliable_points: 10
   min_top_m: 0.5
   max_top_m: 2.4
@@ -87,9 +89,13 @@ detector:
   confidence_points: 6.0
 tracker:
   # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
-  # only extends tracks matched in the previous frame (ByteTrack's second pass); below is ignored.
+  # only extends tracks matched in the previous frame; below is ignored. Tracks matched in the
+  # previous frame take both kinds in one assignment (not ByteTrack's two passes), whose cost adds
+  # confidence_weight x -ln(confidence): a track must not lose its own detection, a point short of
+  # high_thresh, to a neighbour that takes it for the high-confidence one between them.
   high_thresh: 0.5
   low_thresh: 0.1
+  confidence_weight: 3.0
   # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
   # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
   # accelerates hard, cost identities), and a hard distance gate that widens by

@@ -40,7 +40,8 @@ detector:
   part_min_fraction: 0.2
   part_max_bottom_m: 0.5
   # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
-  # more predictions than height peaks is split by the nearest prediction. Such a part needs only
+  # two or more, and at least as many as its height peaks gave parts, is split by the nearest
+  # prediction (a hand held out beside the head passes for a second head). Such a part needs only
   # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
   # behind his partner shows a few points of his head and shoulders. The cluster must reach
   # predicted_min_extent_m along the line through the predictions: one body is about 0.5 m across,
@@ -53,8 +54,9 @@ detector:
   # reliable_points or more: a far player's few returns may all be below the chest; the low bound
   # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
   # than max_length_m along it (unsynchronised sensors see a runner up to 0.9 m apart in a frame);
-  # long and thin (a crossbar, a net's edge).
-  min_points: 3
+  # long and thin (a crossbar, a net's edge). A keeper in his goal, below the near sensor's
+  # view, shows 2-6 points; a 2-point cluster's confidence (at most 0.28) only lets it extend a track.
+  min_points: 2
   reliable_points: 10
   min_top_m: 0.5
   max_top_m: 2.4

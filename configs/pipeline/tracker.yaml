@@ -2,9 +2,13 @@
 # configs/pipeline/default.yaml as its `tracker` section. Metres, seconds, venue frame.
 tracker:
   # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
-  # only extends tracks matched in the previous frame (ByteTrack's second pass); below is ignored.
+  # only extends tracks matched in the previous frame; below is ignored. Tracks matched in the
+  # previous frame take both kinds in one assignment (not ByteTrack's two passes), whose cost adds
+  # confidence_weight x -ln(confidence): a track must not lose its own detection, a point short of
+  # high_thresh, to a neighbour that takes it for the high-confidence one between them.
   high_thresh: 0.5
   low_thresh: 0.1
+  confidence_weight: 3.0
   # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
   # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
   # accelerates hard, cost identities), and a hard distance gate that widens by

@@ -8,8 +8,8 @@ small image that every filter runs on once.
 Linking: far players come as a few vertical scan lines up to 0.4 m apart (0.35 degree columns at
 60 m), so occupied cells are dilated by `link_cells` before 8-connected labelling. Players in
 contact then share a cluster and are split by height peaks (a head each, with a dip between) or,
-where the tracker predicts more players in the cluster than it has peaks, by the nearest
-predicted position.
+where the tracker predicts two or more players in the cluster and at least as many as it has
+peaks, by the nearest predicted position.
 """
 
 from __future__ import annotations
@@ -219,14 +219,17 @@ def cluster(
     one sensor): (M,) int32 cluster per point, count.
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
-    separated height peaks (see split_seeds) is split among its peaks; one with more (K, 2)
-    `predicted` positions (within `predicted_radius_m`) than the parts its peaks gave, and that
-    reaches `predicted_min_extent_m` along the line through the two farthest apart (one body does
-    not), is split among those instead, by the nearest, if that gives more parts. A part of a peak split keeps at
-    least `part_min_fraction` of the component's points and one below `part_max_bottom_m`, or its
-    seed is dropped; a part of a split among predictions needs only `predicted_part_min_points`
-    points and one below `predicted_part_max_bottom_m`: the tracker knows two players are there,
-    and the one behind his partner may show a few points of his shoulders and head.
+    separated height peaks (see split_seeds) is split among its peaks; one with two or more (K, 2)
+    `predicted` positions (within `predicted_radius_m`), at least as many as the parts its peaks
+    gave, and that reaches `predicted_min_extent_m` along the line through the two farthest apart
+    (one body does not), is split among those instead, by the nearest, if that gives as many parts:
+    a hand held out or up beside the head passes for a second head, and a peak split of a pair in
+    contact then cuts the wrong way (a body and an arm) where the tracks know two bodies. A part of
+    a peak split keeps at least `part_min_fraction` of the component's points and one below
+    `part_max_bottom_m`, or its seed is dropped; a part of a split among predictions needs only
+    `predicted_part_min_points` points and one below `predicted_part_max_bottom_m`: the tracker
+    knows two players are there, and the one behind his partner may show a few points of his
+    shoulders and head.
     """
     M = len(xy)
     if M == 0:
@@ -258,9 +261,10 @@ def cluster(
             here = pred[at == k]
             have = int(parts[k].max()) + 1 if k in parts else 1
             idx = members(k)
-            if len(here) > have and _extent(xy[idx], here) >= predicted_min_extent_m:
+            need = max(have, 2)  # the tracker decides wherever it sees as many players as the peaks
+            if len(here) >= need and _extent(xy[idx], here) >= predicted_min_extent_m:
                 split = voronoi(xy[idx], z[idx], here, predicted_part_min_points, predicted_part_max_bottom_m)
-                if split.max() + 1 > have:
+                if split.max() + 1 >= need:
                     parts[k] = split
     out = comp.astype(np.int64)
     n = r.components

@@ -59,7 +59,7 @@ class DetectorConfig:
     predicted_part_min_points: int = 3
     predicted_part_max_bottom_m: float = 1.0
     predicted_min_extent_m: float = 0.7
-    min_points: int = 3
+    min_points: int = 2
     reliable_points: int = 10
     min_top_m: float = 0.5
     max_top_m: float = 2.4

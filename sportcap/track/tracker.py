@@ -2,9 +2,9 @@
 
 A SORT-family tracker: one constant-velocity Kalman filter per player (`kalman`), association
 gated by the Mahalanobis distance (chi-square) and a hard distance gate and costed by the Gaussian
-negative log-likelihood, Hungarian assignment in ByteTrack's passes (high-confidence detections to
-active tracks, then to lost ones, low-confidence ones only to extend active tracks, then the rest
-to tentative tracks), a tentative / confirmed / lost life cycle that keeps identities through
+negative log-likelihood, Hungarian assignment in ByteTrack's passes (detections of high and low
+confidence to active tracks in one assignment, the rest of the high-confidence ones to lost tracks,
+then to tentative ones: low-confidence detections only extend active tracks), a tentative / confirmed / lost life cycle that keeps identities through
 occlusions of up to `max_lost_s`, and OC-SORT's re-update of a track found again after a gap.
 
 Time: each detection is costed and filtered at its own observation time (`Detections.time_ns`,
@@ -12,7 +12,9 @@ the mean time of its points: unsynchronised sensors see one frame's players up t
 so every track's filter holds its state at its last detection's time and is predicted from there.
 Height: the cluster top (a player's stature, give or take a crouch) is filtered slowly and its
 negative log-likelihood, capped for jumps and missing heads, is added to the ground-plane cost:
-it tells apart players in contact whom position alone cannot.
+it tells apart players in contact whom position alone cannot. So is each detection's confidence
+(-weight ln c), which lets active tracks take high- and low-confidence detections in one
+assignment.
 
 Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
 frame's stamp. Lost (coasting)
@@ -62,6 +64,7 @@ class TrackerConfig:
 
     high_thresh: float = 0.5
     low_thresh: float = 0.1
+    confidence_weight: float = 3.0
     chi2_gate: float = 11.83
     gate_m: float = 2.5
     lost_gate_growth_mps: float = 4.0
@@ -85,6 +88,7 @@ class TrackerConfig:
         for key, ok, what in (
             ("high_thresh", 0 <= self.high_thresh <= 1, "must lie in [0, 1]"),
             ("low_thresh", 0 <= self.low_thresh <= self.high_thresh, "must lie in [0, high_thresh]"),
+            ("confidence_weight", self.confidence_weight >= 0, "must be >= 0"),
             ("chi2_gate", self.chi2_gate > 0, "must be positive"),
             ("gate_m", self.gate_m > 0, "must be positive"),
             ("lost_gate_growth_mps", self.lost_gate_growth_mps >= 0, "must be >= 0"),
@@ -170,16 +174,18 @@ class Tracker:
         cfg = self.config
         self._advance(det.stamp_ns)
         r2 = kalman.measurement_var(det.n_points, cfg.meas_sigma_m, cfg.meas_ref_points)
-        high = np.flatnonzero(det.confidence >= cfg.high_thresh)
-        low = np.flatnonzero((det.confidence >= cfg.low_thresh) & (det.confidence < cfg.high_thresh))
+        usable = np.flatnonzero(det.confidence >= cfg.low_thresh)
         active, lost, tentative = ([t for t in self._tracks if t.state == s] for s in (CONFIRMED, LOST, TENTATIVE))
-        # ByteTrack's passes in priority order: a lost or tentative track only gets a detection no
-        # active track explains, and low-confidence detections (often clutter) only extend active tracks.
-        m_active, active, high = _match(active, det, r2, high, cfg)
+        # ByteTrack's passes in priority order, its first two (high-, then low-confidence detections
+        # to active tracks) as one assignment whose cost holds each detection's confidence: a
+        # neighbour must not take a track's detection just because the track's own is a point short
+        # of high_thresh. A lost or tentative track only gets a high-confidence detection no active
+        # track explains: low-confidence ones (often clutter) only extend active tracks.
+        m_active, active, rest = _match(active, det, r2, usable, cfg)
+        high = rest[det.confidence[rest] >= cfg.high_thresh]
         m_lost, lost, high = _match(lost, det, r2, high, cfg)
-        m_low, active, _ = _match(active, det, r2, low, cfg)
         m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
-        matched = m_active + m_lost + m_low + m_tent
+        matched = m_active + m_lost + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
         # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
@@ -262,6 +268,13 @@ def height_cost(h: np.ndarray, h_var: np.ndarray, z: np.ndarray, r2: np.ndarray,
     return np.minimum((z[None, :] - h) ** 2 / var, chi2_cap) + np.log(var)
 
 
+def confidence_cost(confidence: np.ndarray, weight: float) -> np.ndarray:
+    """(D,) cost of taking detections of (D,) confidences in [0, 1]: -weight * ln(confidence), the
+    negative log-likelihood that the detection is a player, scaled (0 at confidence 1; a confidence
+    of 0 counts as 1e-6, a finite cost)."""
+    return -weight * np.log(np.maximum(confidence, 1e-6))
+
+
 def assign(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Minimum-cost matching of a (T, D) cost with inf = forbidden: (P,) rows, (P,) cols.
 
@@ -291,7 +304,7 @@ def _match(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarra
 
 def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     """(T, len(idx)) costs: each track predicted to each detection's own time, ground plane
-    (gated_cost) plus height (height_cost)."""
+    (gated_cost) plus height (height_cost) plus the detection's confidence (confidence_cost)."""
     dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
     mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
                                     dt, cfg.accel_sigma_mps2)
@@ -301,7 +314,8 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     h = np.array([[t.hkf.x[0, 0], t.hkf.P[0, 0]] for t in tracks])
     return gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
         + height_cost(np.broadcast_to(h[:, :1], dt.shape), h[:, 1:] + cfg.height_rate_sigma**2 * np.abs(dt),
-                      det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap)
+                      det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap) \
+        + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :]
 
 
 def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig
