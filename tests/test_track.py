@@ -376,6 +376,7 @@ def test_config_file_is_the_defaults():
     ({"min_hits": 0}, "min_hits"),
     ({"low_thresh": 0.8}, "low_thresh"),
     ({"confidence_weight": -1.0}, "confidence_weight"),
+    ({"birth_min_sep_m": -0.1}, "birth_min_sep_m"),
     ({"confirm_window": 2}, "confirm_window"),
 ])
 def test_config_errors_name_the_key(bad, key):

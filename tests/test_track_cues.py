@@ -128,3 +128,21 @@ def test_confidence_weighs_in_association():
             trk.update(detections(k * STEP_NS, [[0.0, 0.0]], 1.8))
         taken[weight] = [s.detection for s in trk.update(frame(5))]
     assert taken == {3.0: [0], 0.0: [1]}
+
+
+def test_a_fragment_beside_a_tracked_player_starts_no_track():
+    # Regression (corner seed 101, frames 185 and 468): the head-peak split cut a runner's striding
+    # leg, or a standing player's arm held out, into a second cluster 0.3-0.4 m from his, seen at
+    # the same instant; it became a second track, which then took the player over.
+    trk = Tracker()
+    for k in range(40):
+        stamp = k * STEP_NS
+        x = runner(np.array([stamp * 1e-9]))
+        seen = np.vstack([x + [0.1, 0.0], x + [-0.25, 0.0]]) if 10 <= k < 16 else x  # in two for six frames
+        out = trk.update(detections(stamp, seen, 1.8, np.full(len(seen), stamp)))
+        assert [s.track_id for s in out] in ([], [1]), k
+    # A player who shows up farther away is a new track.
+    for k in range(40, 45):
+        x = runner(np.array([k * STEP_NS * 1e-9]))
+        out = trk.update(detections(k * STEP_NS, np.vstack([x, x + [0.0, 0.8]]), 1.8))
+    assert [s.track_id for s in out] == [1, 2]

@@ -80,6 +80,7 @@ class TrackerConfig:
     height_rate_sigma: float = 0.05
     height_chi2_cap: float = 9.0
     duplicate_min_dt_s: float = 0.03
+    birth_min_sep_m: float = 0.55
     size_smoothing: float = 0.3
     oc_reupdate: bool = True
     report_lost_s: float = 0.0
@@ -104,6 +105,7 @@ class TrackerConfig:
             ("height_rate_sigma", self.height_rate_sigma >= 0, "must be >= 0"),
             ("height_chi2_cap", self.height_chi2_cap >= 0, "must be >= 0"),
             ("duplicate_min_dt_s", self.duplicate_min_dt_s >= 0, "must be >= 0"),
+            ("birth_min_sep_m", self.birth_min_sep_m >= 0, "must be >= 0"),
             ("size_smoothing", 0 < self.size_smoothing <= 1, "must lie in (0, 1]"),
             ("report_lost_s", self.report_lost_s >= 0, "must be >= 0"),
         ):
@@ -188,9 +190,14 @@ class Tracker:
         matched = m_active + m_lost + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
-        # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
-        # the one a matched track explains at its own time starts no second track.
-        high = high[~_seen_twice([t for t, _ in matched if t.state == CONFIRMED], det, r2, high, cfg)]
+        # A runner that two sensors see far apart in time gives two clusters up to a metre apart,
+        # and a head-peak split that cuts off an arm or a striding leg a second cluster beside the
+        # player: neither starts a second track (the one a confirmed track explains at its own
+        # time, the one within birth_min_sep_m of a confirmed track's detection).
+        confirmed = [(t, j) for t, j in matched if t.state == CONFIRMED]
+        high = high[~_seen_twice([t for t, _ in confirmed], det, r2, high, cfg)
+                    & ~_beside(det.position[:, :2], np.array([j for _, j in confirmed], np.int64), high,
+                               cfg.birth_min_sep_m)]
         for trk in active + lost + tentative:
             trk.missed.append(det.stamp_ns)
             trk.detection = -1
@@ -331,6 +338,14 @@ def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.n
     inside = np.isfinite(gated_cost(mean, cov, np.full(len(tracks), cfg.gate_m), det.position[idx, :2], r2[idx],
                                     cfg.chi2_gate))
     return (inside & (np.abs(dt) >= cfg.duplicate_min_dt_s)).any(0)
+
+
+def _beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_m: float) -> np.ndarray:
+    """(len(idx),) bool: detections idx (of all (D, 2) positions xy) closer than min_sep_m to one
+    of the detections `taken` (indices into xy)."""
+    if taken.size == 0 or idx.size == 0:
+        return np.zeros(idx.size, bool)
+    return (np.linalg.norm(xy[idx, None] - xy[None, taken], axis=-1) < min_sep_m).any(1)
 
 
 def _height_var(n_points: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
