@@ -146,3 +146,22 @@ def test_a_fragment_beside_a_tracked_player_starts_no_track():
         x = runner(np.array([k * STEP_NS * 1e-9]))
         out = trk.update(detections(k * STEP_NS, np.vstack([x, x + [0.0, 0.8]]), 1.8))
     assert [s.track_id for s in out] == [1, 2]
+
+
+def test_a_lost_track_competes_with_active_ones():
+    # Regression (corner seed 101, frame 109): a short runner passes a tall standing player, hidden
+    # behind him for two frames, and turns. He reappears 0.24 m from the standing player's track and
+    # 0.47 m from his own lost track's prediction, while the standing player's cluster, half hidden,
+    # has lost its head. Matching active tracks first gave the runner's detection to the standing
+    # player's track and the leftover to the runner's: a swap.
+    def frame(k, rows):
+        rows = np.array(rows, np.float64).reshape(-1, 5)
+        return Detections(k * STEP_NS, rows[:, :3], np.tile([0.5, 0.4, 1.6], (len(rows), 1)),
+                          rows[:, 3].astype(np.int64), rows[:, 4])
+    trk = Tracker()
+    for k in range(10):
+        runner_row = [(0.1 + 0.2 * (k - 10), 0.25, 1.45, 30, 0.99)] if k < 8 else []
+        out = trk.update(frame(k, [(0.0, 0.0, 1.80, 40, 0.99)] + runner_row))
+    assert [(s.track_id, s.state) for s in out] == [(1, "confirmed")]
+    out = trk.update(frame(10, [(0.1, -0.22, 1.45, 30, 0.99), (0.1, 0.28, 1.15, 12, 0.8)]))
+    assert {s.track_id: s.detection for s in out} == {1: 1, 2: 0}

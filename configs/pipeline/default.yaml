@@ -89,10 +89,11 @@ detector:
   confidence_points: 6.0
 tracker:
   # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
-  # only extends tracks matched in the previous frame; below is ignored. Tracks matched in the
-  # previous frame take both kinds in one assignment (not ByteTrack's two passes), whose cost adds
+  # only extends tracks matched in the previous frame; below is ignored. Confirmed and lost tracks
+  # take both kinds in one assignment (not ByteTrack's cascade of passes), whose cost adds
   # confidence_weight x -ln(confidence): a track must not lose its own detection, a point short of
-  # high_thresh, to a neighbour that takes it for the high-confidence one between them.
+  # high_thresh, to a neighbour that takes it for the high-confidence one between them, nor a
+  # runner's lost track his reappearing detection to the active track of the player he passed.
   high_thresh: 0.5
   low_thresh: 0.1
   confidence_weight: 3.0

@@ -2,9 +2,9 @@
 
 A SORT-family tracker: one constant-velocity Kalman filter per player (`kalman`), association
 gated by the Mahalanobis distance (chi-square) and a hard distance gate and costed by the Gaussian
-negative log-likelihood, Hungarian assignment in ByteTrack's passes (detections of high and low
-confidence to active tracks in one assignment, the rest of the high-confidence ones to lost tracks,
-then to tentative ones: low-confidence detections only extend active tracks), a tentative / confirmed / lost life cycle that keeps identities through
+negative log-likelihood, Hungarian assignment in two passes (confirmed and lost tracks together,
+then tentative ones; low-confidence detections, as in ByteTrack, only extend tracks matched in the
+previous frame), a tentative / confirmed / lost life cycle that keeps identities through
 occlusions of up to `max_lost_s`, and OC-SORT's re-update of a track found again after a gap.
 
 Time: each detection is costed and filtered at its own observation time (`Detections.time_ns`,
@@ -13,8 +13,7 @@ so every track's filter holds its state at its last detection's time and is pred
 Height: the cluster top (a player's stature, give or take a crouch) is filtered slowly and its
 negative log-likelihood, capped for jumps and missing heads, is added to the ground-plane cost:
 it tells apart players in contact whom position alone cannot. So is each detection's confidence
-(-weight ln c), which lets active tracks take high- and low-confidence detections in one
-assignment.
+(-weight ln c), which lets tracks take high- and low-confidence detections in one assignment.
 
 Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
 frame's stamp. Lost (coasting)
@@ -178,16 +177,16 @@ class Tracker:
         r2 = kalman.measurement_var(det.n_points, cfg.meas_sigma_m, cfg.meas_ref_points)
         usable = np.flatnonzero(det.confidence >= cfg.low_thresh)
         active, lost, tentative = ([t for t in self._tracks if t.state == s] for s in (CONFIRMED, LOST, TENTATIVE))
-        # ByteTrack's passes in priority order, its first two (high-, then low-confidence detections
-        # to active tracks) as one assignment whose cost holds each detection's confidence: a
-        # neighbour must not take a track's detection just because the track's own is a point short
-        # of high_thresh. A lost or tentative track only gets a high-confidence detection no active
-        # track explains: low-confidence ones (often clutter) only extend active tracks.
-        m_active, active, rest = _match(active, det, r2, usable, cfg)
+        # Confirmed and lost tracks in one assignment over detections of high and low confidence,
+        # its cost holding each detection's confidence (not ByteTrack's cascade of passes: there a
+        # neighbour took a track's detection because the track's own was a point short of
+        # high_thresh, or an active track took a runner's reappearing detection before the
+        # runner's lost track was asked). Low-confidence detections (often clutter) only extend
+        # tracks matched in the previous frame; tentative tracks get the high-confidence rest.
+        m_known, unmatched, rest = _match(active + lost, det, r2, usable, cfg)
         high = rest[det.confidence[rest] >= cfg.high_thresh]
-        m_lost, lost, high = _match(lost, det, r2, high, cfg)
         m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
-        matched = m_active + m_lost + m_tent
+        matched = m_known + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
         # A runner that two sensors see far apart in time gives two clusters up to a metre apart,
@@ -198,7 +197,7 @@ class Tracker:
         high = high[~_seen_twice([t for t, _ in confirmed], det, r2, high, cfg)
                     & ~_beside(det.position[:, :2], np.array([j for _, j in confirmed], np.int64), high,
                                cfg.birth_min_sep_m)]
-        for trk in active + lost + tentative:
+        for trk in unmatched + tentative:
             trk.missed.append(det.stamp_ns)
             trk.detection = -1
             trk.state = LOST if trk.state == CONFIRMED else trk.state
@@ -311,7 +310,8 @@ def _match(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarra
 
 def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     """(T, len(idx)) costs: each track predicted to each detection's own time, ground plane
-    (gated_cost) plus height (height_cost) plus the detection's confidence (confidence_cost)."""
+    (gated_cost) plus height (height_cost) plus the detection's confidence (confidence_cost); inf
+    for a lost track and a detection below high_thresh."""
     dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
     mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
                                     dt, cfg.accel_sigma_mps2)
@@ -319,7 +319,9 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
     gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
     h = np.array([[t.hkf.x[0, 0], t.hkf.P[0, 0]] for t in tracks])
-    return gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
+    # Only tracks matched in the previous frame take low-confidence detections.
+    low_ok = np.array([t.state != LOST for t in tracks])[:, None] | (det.confidence[idx] >= cfg.high_thresh)[None, :]
+    return np.where(low_ok, 0.0, np.inf) + gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
         + height_cost(np.broadcast_to(h[:, :1], dt.shape), h[:, 1:] + cfg.height_rate_sigma**2 * np.abs(dt),
                       det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap) \
         + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :]
