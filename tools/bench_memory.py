@@ -1,6 +1,6 @@
 """Peak memory of `sportcap process` on a short and a 10x longer log (it must not grow with length).
 
-    python tools/bench_memory.py SESSION_DIR [--repeat 10] [--thin 2] [--work out/bench_memory]
+    python tools/bench_memory.py SESSION_DIR [--repeat 10] [--thin 2] [--work out/bench_memory] [--reuse] [--pose]
 
 The long log is the session's sweeps played `repeat` times back to back (stamps shifted by the
 session's length; every `thin`-th point kept, for disk space), written with the project's own
@@ -36,14 +36,15 @@ def loop_log(src: Path, dst: Path, repeat: int, thin: int) -> int:
     return n
 
 
-def peak_rss_mb(log: Path, out: Path) -> tuple[float, float]:
+def peak_rss_mb(log: Path, out: Path, pose: bool) -> tuple[float, float]:
     """Peak RSS (MB) and seconds of one `sportcap process` run in a child process."""
     t = time.perf_counter()
     code = (
         "import resource, sys; from sportcap.cli import main; rc = main(sys.argv[1:]); "
         "print('PEAK', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)"
     )
-    r = subprocess.run([sys.executable, "-c", code, "process", str(log), "--out", str(out), "--quiet"], capture_output=True, text=True)
+    args = ["process", str(log), "--out", str(out), "--quiet"] + ([] if pose else ["--no-pose"])
+    r = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
     if r.returncode != 0:
         raise SystemExit(f"process failed on {log}: {r.stderr.strip().splitlines()[-1:]}")
     peak_kb = int(next(line.split()[1] for line in r.stdout.splitlines() if line.startswith("PEAK")))
@@ -56,13 +57,16 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=10, help="how many times longer the long log is (default 10)")
     ap.add_argument("--thin", type=int, default=2, help="keep every n-th point in both logs (default 2)")
     ap.add_argument("--work", type=Path, default=Path("out/bench_memory"))
+    ap.add_argument("--reuse", action="store_true", help="keep the logs already in --work (made by an earlier run)")
+    ap.add_argument("--pose", action="store_true", help="with body capture (default: --no-pose, the tracking pipeline)")
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     short, long_ = args.work / "short.mcap", args.work / "long.mcap"
-    n1 = loop_log(args.session / "session.mcap", short, 1, args.thin)
-    n2 = loop_log(args.session / "session.mcap", long_, args.repeat, args.thin)
-    m1, s1 = peak_rss_mb(short, args.work / "short_out")
-    m2, s2 = peak_rss_mb(long_, args.work / "long_out")
+    count = lambda p: sum(1 for _ in lidar_mcap.read(p))  # noqa: E731
+    n1 = count(short) if args.reuse and short.exists() else loop_log(args.session / "session.mcap", short, 1, args.thin)
+    n2 = count(long_) if args.reuse and long_.exists() else loop_log(args.session / "session.mcap", long_, args.repeat, args.thin)
+    m1, s1 = peak_rss_mb(short, args.work / "short_out", args.pose)
+    m2, s2 = peak_rss_mb(long_, args.work / "long_out", args.pose)
     print(f"{'log':6s} {'sweeps':>7s} {'peak RSS MB':>12s} {'seconds':>8s}")
     print(f"{'short':6s} {n1:7d} {m1:12.0f} {s1:8.0f}")
     print(f"{'long':6s} {n2:7d} {m2:12.0f} {s2:8.0f}")
