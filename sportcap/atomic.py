@@ -36,3 +36,16 @@ def read_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict
             return {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
         raise error(f"{path}: not a readable {what} ({e})") from None
+
+
+def check_shapes(data: dict, expected: dict, error: type[Exception], path) -> None:
+    """Raise `error` naming `path` and the first array whose shape is not `expected[name]`, and
+    when `timestamps_ns` (if expected) does not strictly increase."""
+    import numpy as np
+
+    for name, shape in expected.items():
+        if data[name].shape != tuple(shape):
+            raise error(f"{path}: {name} has shape {data[name].shape}, expected {tuple(shape)}")
+    ts = data.get("timestamps_ns")
+    if "timestamps_ns" in expected and len(ts) > 1 and np.any(np.diff(ts) <= 0):
+        raise error(f"{path}: timestamps_ns do not increase")

@@ -37,7 +37,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from sportcap.atomic import atomic_path, read_npz
+from sportcap.atomic import atomic_path, check_shapes, read_npz
 from sportcap.body.lbs import rotation_angle_deg
 from sportcap.body.model import load_body_model
 from sportcap.export.bodies import BodiesFormatError, read_bodies
@@ -64,11 +64,7 @@ def read_ground_truth(path: str | Path) -> dict[str, np.ndarray]:
     P, T = data["transl"].shape[:2] if data["transl"].ndim == 3 else (-1, -1)
     expected = {"betas": (P, data["betas"].shape[-1]), "global_orient": (P, T, 3), "body_pose": (P, T, 69),
                 "transl": (P, T, 3), "timestamps_ns": (T,)}
-    for k, shape in expected.items():
-        if data[k].shape != shape:
-            raise PoseEvalError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
-    if T > 1 and np.any(np.diff(data["timestamps_ns"]) <= 0):
-        raise PoseEvalError(f"{path}: timestamps_ns do not increase")
+    check_shapes(data, expected, PoseEvalError, path)
     return data
 
 

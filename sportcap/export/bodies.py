@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sportcap.atomic import read_npz
+from sportcap.atomic import check_shapes, read_npz
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
 from sportcap.export import AtomicFileWriter, Bodies, FrameResult
 
@@ -146,9 +146,5 @@ def read_bodies(path: str | os.PathLike) -> dict[str, np.ndarray]:
     K, T = len(data["track_ids"]), len(data["timestamps_ns"])
     expected = {"track_ids": (K,), "timestamps_ns": (T,), "betas": (K, NUM_BETAS),
                 **{k: (K, T, *shape) for k, shape in _PER_FRAME.items()}}
-    for name, shape in expected.items():
-        if data[name].shape != shape:
-            raise BodiesFormatError(f"{path}: {name} has shape {data[name].shape}, expected {shape}")
-    if T > 1 and np.any(np.diff(data["timestamps_ns"]) <= 0):
-        raise BodiesFormatError(f"{path}: timestamps_ns do not increase")
+    check_shapes(data, expected, BodiesFormatError, path)
     return data

@@ -16,7 +16,7 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, rotation_angle_deg
 from sportcap.body.model import BodyModel
 from sportcap.sparkle.data import Windows
-from sportcap.sparkle.model import NUM_JOINTS, Sparkle
+from sportcap.sparkle.model import NUM_JOINTS, Sparkle, rotation_targets
 from sportcap.sparkle.points import trim
 
 
@@ -60,7 +60,7 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
         pelvis_gt = b["joints"][:, :, 0]
         if vertices:
             j, v = _posed(body, out["rotations"], out["betas"], out["transl"])
-            _, vg = _posed(body, _rot(pose_gt), b["betas"], pelvis_gt)
+            _, vg = _posed(body, rotation_targets(b), b["betas"], pelvis_gt)
             e = _errors(j, b["joints"], v, vg)
         else:
             e = {}
@@ -74,9 +74,3 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
     scale = {k: (1.0 if k == "ang_err" else 1000.0) for k in sums}
     return {k: sums[k] / max(n, 1) * scale[k] for k in sums} | {"person_frames": n}
 
-
-def _rot(pose: torch.Tensor) -> torch.Tensor:
-    from sportcap.body.lbs import batch_rodrigues
-
-    B, T = pose.shape[:2]
-    return batch_rodrigues(pose.reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
