@@ -7,11 +7,13 @@ import os
 import resource
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
 
 from sportcap.export import Bodies, FrameResult, MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
+from sportcap.export import bodies as bodies_module
 from sportcap.export.bodies import BodiesFormatError, BodiesWriter, read_bodies
 
 rr = pytest.importorskip("rerun")
@@ -312,7 +314,11 @@ def with_bodies(results, nan_track=None):
         yield dataclasses.replace(r, skeletons=skel, bodies=Bodies(**rows))
 
 
-def test_bodies_round_trip(tmp_path):
+@pytest.mark.parametrize("block_bytes, open_files", [(32 << 20, 128), (1, 2)], ids=["one-block", "block-per-track"])
+def test_bodies_round_trip(tmp_path, monkeypatch, block_bytes, open_files):
+    # The small setting transposes one track per block, two bucket files open at a time (5 passes).
+    monkeypatch.setattr(bodies_module, "_BLOCK_BYTES", block_bytes)
+    monkeypatch.setattr(bodies_module, "_OPEN_FILES", open_files)
     frames = list(with_bodies(synthetic(12, n_tracks=3, n_points=30, id_period=5), nan_track=5))
     frames[7] = dataclasses.replace(frames[7], skeletons=None, bodies=None)  # a frame without pose
     with BodiesWriter(tmp_path / "bodies.npz") as w:
@@ -335,6 +341,38 @@ def test_bodies_round_trip(tmp_path):
     assert np.isnan(d["transl"][0, 5:]).all() and np.isfinite(d["transl"][0, :5]).all()  # id 1: frames 0-4 only
     np.testing.assert_allclose(d["betas"][0], 1 + 4 / 100)  # the track's last row
     assert np.isnan(d["betas"][4]).all()  # id 5: never estimated
+
+
+_WRITER_RSS = """
+import resource, sys, numpy as np
+from sportcap.export import Bodies, FrameResult
+from sportcap.export.bodies import BodiesWriter
+def peak_mb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+w = BodiesWriter(sys.argv[1])
+for f in range(2000):
+    ids = np.arange(22, dtype=np.int64) + (f // 50) * 5  # 22 players, ids turning over: 217 in all
+    z = np.zeros((22, 3), np.float32)
+    b = Bodies(**{n: np.ones((22, *s), np.float32) for n, s in Bodies.SHAPES.items()})
+    w.write(FrameResult(f, f * 100_000_000, np.zeros((0, 3), np.float32), np.zeros(0, np.int32), ids, z, z[:, :2], z,
+                        np.zeros(22, int), np.ones(22), skeletons=np.ones((22, 24, 3), np.float32), bodies=b))
+before = peak_mb()
+w.close()
+print(before, peak_mb())
+"""
+
+
+def test_bodies_close_does_not_hold_the_dense_arrays(tmp_path):
+    # Regression: close() assembled the (K, T, ...) arrays in memory maps whose pages all became
+    # resident (peak RSS grew with tracks x frames: 1.6 GB for 236 ids x 6,000 frames). The dense
+    # arrays here are 217 x 2,000 x 267 float32 = 463 MB.
+    out = subprocess.run([sys.executable, "-c", _WRITER_RSS, str(tmp_path / "bodies.npz")], capture_output=True,
+                         text=True, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"}).stdout
+    before, after = map(float, out.split())
+    assert after - before < 150, (before, after)
+    with np.load(tmp_path / "bodies.npz") as z:
+        assert z["joints"].shape == (217, 2000, 24, 3) and np.isnan(z["joints"][0, 50:]).all()
+        assert (z["transl"][216, 1950:] == 1).all() and np.isnan(z["transl"][216, :1950]).all()
 
 
 def test_bodies_bad_files(tmp_path):

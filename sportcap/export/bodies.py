@@ -10,15 +10,17 @@ Arrays (K tracks in id order, T frames in time order, NaN where a track is absen
 the mean over the whole track). `transl` follows SMPL: pelvis = rest pelvis(betas) + transl.
 
 `BodiesWriter` streams: each frame's rows are appended to a hidden spool file beside the target
-(a fixed-size record per track and frame) and the stamps to another; `close()` assembles the
-(K, T, ...) arrays in memory-mapped scratch files from the spool, writes the .npz under a
-temporary name and renames it onto the target. Memory stays flat however long the session; disk
-needs the spool plus the dense arrays for a moment.
+(a fixed-size record per track and frame) and the stamps to another; `close()` transposes the
+spool into the (K, T, ...) arrays on disk, a block of tracks at a time (see `_assemble`), writes
+the .npz under a temporary name and renames it onto the target. Memory stays flat however long
+the session; disk needs the spool plus the dense arrays for a moment.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +33,8 @@ _PER_FRAME = {"joints": (NUM_JOINTS, 3), **{k: v for k, v in Bodies.SHAPES.items
 _RECORD = np.dtype([("frame", "<i8"), ("track", "<i8"), ("betas", "<f4", (NUM_BETAS,))]
                    + [(k, "<f4", shape) for k, shape in _PER_FRAME.items()])
 _CHUNK_ROWS = 4096  # spool rows read at a time on assembly
+_BLOCK_BYTES = 32 << 20  # spool rows held at once on assembly (a block of tracks)
+_OPEN_FILES = 128  # bucket files open at once on assembly
 
 
 class BodiesFormatError(ValueError):
@@ -102,38 +106,69 @@ class BodiesWriter(AtomicFileWriter):
 
 
 def _assemble(target: str, spool: str, stamps: str, ids: np.ndarray, frames: int) -> None:
-    """Dense (K, T, ...) arrays from the spool, through memory-mapped scratch files, into target."""
-    K = len(ids)
-    scratch = {name: f"{target}.{name}" for name in (*_PER_FRAME, "betas")}
+    """Dense (K, T, ...) arrays from the frame-ordered spool, written into the npz at target.
+
+    The spool holds rows in frame order and the file wants them track by track, so the rows are
+    transposed on disk in blocks of tracks (a block's rows about _BLOCK_BYTES): 1. the spool is
+    split into one bucket file per block; 2. each block's dense rows are appended to a scratch
+    file per array; 3. each scratch file is streamed into its zip member. Reads go through plain
+    file reads, not memory maps, whose touched pages would count as resident: the process holds
+    one block at a time however long the session (about one track's rows for very long ones).
+    """
+    K, tpb = len(ids), max(1, _BLOCK_BYTES // max(1, frames * _RECORD.itemsize))
+    n_blocks = -(-K // tpb)
+    buckets = [f"{target}.block{b}" for b in range(n_blocks)]
+    scratch = {name: f"{target}.{name}" for name in _PER_FRAME}
     try:
-        dense = {name: _nan_array(scratch[name], (K, frames, *shape)) for name, shape in _PER_FRAME.items()}
-        dense["betas"] = _nan_array(scratch["betas"], (K, NUM_BETAS))
-        rows = np.memmap(spool, _RECORD, "r") if os.path.getsize(spool) else np.zeros(0, _RECORD)
-        for start in range(0, len(rows), _CHUNK_ROWS):
-            chunk = np.asarray(rows[start:start + _CHUNK_ROWS])
-            k = np.searchsorted(ids, chunk["track"])
-            for name in _PER_FRAME:
-                dense[name][k, chunk["frame"]] = chunk[name]
-            dense["betas"][k] = chunk["betas"]  # rows in time order: the last one stays
-        del rows
-        with open(target, "wb") as f:
-            np.savez_compressed(f, track_ids=ids, timestamps_ns=np.fromfile(stamps, "<i8"), **dense)
-        del dense
+        _split_by_block(spool, buckets, ids, tpb)
+        betas = np.full((K, NUM_BETAS), np.nan, np.float32)
+        outs = {name: open(p, "wb") for name, p in scratch.items()}
+        try:
+            for b, bucket in enumerate(buckets):
+                rows = np.fromfile(bucket, _RECORD)
+                os.unlink(bucket)
+                k0, nk = b * tpb, min(tpb, K - b * tpb)
+                k = np.searchsorted(ids, rows["track"]) - k0
+                for name, shape in _PER_FRAME.items():
+                    dense = np.full((nk, frames, *shape), np.nan, np.float32)
+                    dense[k, rows["frame"]] = rows[name]
+                    dense.tofile(outs[name])
+                betas[k0 + k] = rows["betas"]  # rows in time order: the last one stays
+        finally:
+            for f in outs.values():
+                f.close()
+        with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
+            for name, a in (("track_ids", ids), ("timestamps_ns", np.fromfile(stamps, "<i8")), ("betas", betas)):
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
+                    np.lib.format.write_array(out, a)
+            for name, shape in _PER_FRAME.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as out, open(scratch[name], "rb") as src:
+                    header = {"descr": "<f4", "fortran_order": False, "shape": (K, frames, *shape)}
+                    np.lib.format.write_array_header_1_0(out, header)
+                    shutil.copyfileobj(src, out, 1 << 22)
     finally:
-        for p in scratch.values():
+        for p in (*buckets, *scratch.values()):
             try:
                 os.unlink(p)
             except FileNotFoundError:
                 pass
 
 
-def _nan_array(path: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A float32 array of NaN, memory-mapped from a scratch file at path (in memory when empty)."""
-    if not np.prod(shape):
-        return np.full(shape, np.nan, np.float32)
-    a = np.lib.format.open_memmap(path, "w+", np.float32, shape)
-    a[...] = np.nan
-    return a
+def _split_by_block(spool: str, buckets: list[str], ids: np.ndarray, tpb: int) -> None:
+    """Append each spool row to its track block's bucket file, keeping the spool's order within a
+    block; at most _OPEN_FILES buckets are open at once (one pass over the spool per group)."""
+    for g in range(0, len(buckets), _OPEN_FILES):
+        group = buckets[g:g + _OPEN_FILES]
+        files = [open(p, "wb") for p in group]
+        try:
+            with open(spool, "rb") as f:
+                while len(chunk := np.fromfile(f, _RECORD, _CHUNK_ROWS)):
+                    block = np.searchsorted(ids, chunk["track"]) // tpb - g
+                    for i, out in enumerate(files):
+                        chunk[block == i].tofile(out)
+        finally:
+            for out in files:
+                out.close()
 
 
 def read_bodies(path: str | os.PathLike) -> dict[str, np.ndarray]:
