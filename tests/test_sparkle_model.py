@@ -4,7 +4,7 @@ import torch
 
 from sportcap.body.model import load_body_model
 from sportcap.sim.samples import PersonWindows, SampleConfig
-from sportcap.sparkle.model import ModelConfig, Sparkle, losses, parameter_count, total_loss
+from sportcap.sparkle.model import ModelConfig, Sparkle, centre_frames, losses, parameter_count, total_loss
 
 
 def _batch(n=2, window=3):
@@ -50,3 +50,18 @@ def test_it_fits_one_batch():
         loss.backward()
         opt.step()
     assert float(loss.detach()) < 0.3 * first
+
+
+def test_centre_frames_removes_each_frames_ground_position():
+    # A runner's points move metres within a window; the PointNet must see them about their frame.
+    pts = torch.randn(2, 3, 5, 3) + torch.tensor([4.0, -2.0, 1.0])
+    pts[:, 1] += torch.tensor([2.5, 1.0, 0.0])  # frame 1 is 2.7 m further on
+    mask = torch.ones(2, 3, 5, dtype=torch.bool)
+    mask[0, 2, 3:] = False
+    local, centroid = centre_frames(pts, mask)
+    m = mask[..., None].float()
+    mean = (local * m).sum(2) / m.sum(2)
+    assert torch.allclose(mean[..., :2], torch.zeros(2, 3, 2), atol=1e-5)  # ground position gone
+    assert torch.allclose(local[..., 2][mask], pts[..., 2][mask])  # heights kept
+    assert (local[0, 2, 3:] == 0).all()  # padding zeroed
+    assert torch.allclose(centroid[0, 2], pts[0, 2, :3].mean(0))

@@ -21,6 +21,6 @@ train:
   seed: 0
   batch: 16
   lr: 0.001
-  steps: 3500
+  steps: 5000
   val_every: 500
   threads: 1

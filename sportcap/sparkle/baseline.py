@@ -12,14 +12,14 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from sportcap.body.lbs import batch_rigid_transform
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
-from sportcap.sparkle.model import mlp, rotation_6d
+from sportcap.sparkle.model import centre_frames, mlp, posed_joints, rotation_6d
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
     point_width: int = 256
+    traj_width: int = 32
     gru_width: int = 192
     head_widths: tuple[int, ...] = (256, 128)
 
@@ -39,7 +39,8 @@ class DirectRegression(nn.Module):
 
         self.cfg = cfg
         self.point_mlp = mlp([3, 64, 128, cfg.point_width], per_point=True)
-        self.gru = nn.GRU(cfg.point_width, cfg.gru_width, batch_first=True, bidirectional=True)
+        self.traj_mlp = mlp([3, 64, cfg.traj_width])
+        self.gru = nn.GRU(cfg.point_width + cfg.traj_width, cfg.gru_width, batch_first=True, bidirectional=True)
         g = 2 * cfg.gru_width
         self.pose_head = mlp([g, *cfg.head_widths, NUM_JOINTS * 6], last_act=False)
         self.transl_head = mlp([g, *cfg.head_widths, 3], last_act=False)
@@ -55,15 +56,14 @@ class DirectRegression(nn.Module):
         """points B x T x N x 3 (normalised), mask B x T x N -> rotations, betas, joints, transl."""
         B, T = points.shape[:2]
         m = mask[..., None].to(points.dtype)
-        f = (self.point_mlp(points) + (m - 1) * 1e4).max(2).values
-        h, _ = self.gru(f)
+        local_in, centroid = centre_frames(points, mask)  # the same input as Sparkle's PST
+        f = (self.point_mlp(local_in) + (m - 1) * 1e4).max(2).values
+        h, _ = self.gru(torch.cat([f, self.traj_mlp(centroid)], -1))
         R = rotation_6d(self.pose_head(h).reshape(B, T, NUM_JOINTS, 6))
         betas = self.shape_head(h).mean(1)
-        pelvis = self.transl_head(h)  # B x T x 3
+        pelvis = self.transl_head(h) + centroid * torch.tensor([1.0, 1.0, 0.0]).to(centroid)  # B x T x 3
         rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)  # B x 24 x 3
-        rest = rest[:, None].expand(-1, T, -1, -1).reshape(B * T, NUM_JOINTS, 3)
-        posed, _, _ = batch_rigid_transform(R.reshape(B * T, NUM_JOINTS, 3, 3), rest, self.parents)
-        joints = posed.reshape(B, T, NUM_JOINTS, 3) - posed.reshape(B, T, NUM_JOINTS, 3)[:, :, :1] + pelvis[:, :, None]
+        joints = posed_joints(R, rest, self.parents) + pelvis[:, :, None]
         return {"rotations": R, "betas": betas, "joints": joints, "transl": pelvis}
 
 

@@ -17,7 +17,7 @@ from sportcap.atomic import atomic_path
 from sportcap.body.model import load_body_model
 from sportcap.sparkle.model import ModelConfig, Sparkle
 
-FORMAT = "sportcap-sparkle-1"
+FORMAT = "sportcap-sparkle-2"  # 2: frame-centred PointNet input (1-weights would run wrong)
 DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "sparkle_cpu.pt"
 
 
@@ -45,6 +45,8 @@ def read(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
         raise CheckpointError(f"{path}: no such checkpoint") from None
     except Exception as e:  # torch raises many types for corrupt or unsafe files
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+    if isinstance(obj, dict) and str(obj.get("format", "")).startswith("sportcap-sparkle-") and obj["format"] != FORMAT:
+        raise CheckpointError(f"{path}: made by another sportcap version (format {obj['format']}, this one reads {FORMAT}): retrain it")
     if not isinstance(obj, dict) or obj.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a sportcap Sparkle checkpoint (format {obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r})")
     return obj

@@ -92,6 +92,21 @@ def _neighbours() -> torch.Tensor:
     return a
 
 
+_XY = torch.tensor([1.0, 1.0, 0.0])  # ground-plane components
+
+
+def centre_frames(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each frame's points about their own centroid's ground position (heights kept), so the
+    PointNet sees the person's shape rather than where in the window he ran (a sprinter crosses
+    5 m in 8 frames, ten times the size of any limb's movement); the centroids are the trajectory.
+
+    points B x T x N x 3, mask B x T x N -> centred points B x T x N x 3 (padding zeroed), centroids B x T x 3.
+    """
+    m = mask[..., None].to(points.dtype)
+    centroid = (points * m).sum(2) / m.sum(2).clamp_min(1)
+    return (points - (centroid * _XY.to(points))[:, :, None]) * m, centroid
+
+
 def _decoder(width: int, layers: int, cfg: ModelConfig) -> nn.TransformerDecoder:
     layer = nn.TransformerDecoderLayer(width, cfg.heads, cfg.ff_width, dropout=0.0, batch_first=True, norm_first=True)
     return nn.TransformerDecoder(layer, layers)
@@ -115,12 +130,13 @@ class PointAlignedSkeletonTracker(nn.Module):
         """points B x T x N x 3 (normalised, see sparkle.points.normalise), mask B x T x N."""
         B, T, N, _ = points.shape
         m = mask[..., None].to(points.dtype)
-        # 1. per-frame PointNet (masked max pool) and the trajectory signal (per-frame centroid), biGRU
-        f = self.point_mlp(points)  # B T N c
+        # 1. per-frame PointNet (masked max pool) on the frame's points about their centroid, the
+        # trajectory signal (the centroids), biGRU
+        local_in, centroid = centre_frames(points, mask)
+        f = self.point_mlp(local_in)  # B T N c
         g_frame = (f + (m - 1) * 1e4).max(2).values  # B T c
-        centroid = (points * m).sum(2) / m.sum(2).clamp_min(1)  # B T 3
         h, _ = self.gru(torch.cat([g_frame, self.traj_mlp(centroid)], -1))  # B T g
-        transl = self.transl_head(h)
+        transl = self.transl_head(h) + centroid * _XY.to(centroid)  # a residual on the centroid's ground position
         j_init = self.joint_head(h).reshape(B, T, NUM_JOINTS, 3) + transl[..., None, :]
         # 2. part labels per point
         logits = self.seg_head(f, h)  # B T N J+1
@@ -210,6 +226,17 @@ def rotation_6d(d6: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], -1)
 
 
+def posed_joints(R: torch.Tensor, rest: torch.Tensor, parents: torch.Tensor) -> torch.Tensor:
+    """Forward kinematics of local rotations R B x T x J x 3 x 3 on rest joints B x J x 3 (from the
+    shape): posed joints B x T x J x 3 about the pelvis."""
+    from sportcap.body.lbs import batch_rigid_transform
+
+    B, T, J = R.shape[:3]
+    posed, _, _ = batch_rigid_transform(R.reshape(B * T, J, 3, 3), rest[:, None].expand(-1, T, -1, -1).reshape(B * T, J, 3), parents)
+    posed = posed.reshape(B, T, J, 3)
+    return posed - posed[:, :, :1]
+
+
 def parameter_count(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 
@@ -237,6 +264,9 @@ class Sparkle(nn.Module):
         # rest pelvis = pelvis_template + pelvis_dirs @ betas: gives SMPL transl from a predicted pelvis
         self.register_buffer("pelvis_template", body.j_template[0].clone())
         self.register_buffer("pelvis_dirs", body.j_shapedirs[0].clone())  # 3 x S
+        self.register_buffer("j_template", body.j_template.clone())  # for the SMPL joints' loss
+        self.register_buffer("j_shapedirs", body.j_shapedirs.clone())
+        self.register_buffer("parents", torch.as_tensor(PARENTS, dtype=torch.long))
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor, ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
         """points B x T x N x 3 normalised, mask B x T x N. `ablate` switches parts off at inference
@@ -260,14 +290,17 @@ class Sparkle(nn.Module):
         R, betas = self.solver(R_init, out["joints"], out["anchors"], out["transl"])
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)
-        out.update(R_init=R_init, rotations=R, betas=betas)
+        rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs[..., : betas.shape[1]])
+        out.update(R_init=R_init, rotations=R, betas=betas, smpl_joints=posed_joints(R, rest, self.parents))
         return out
 
 
-# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus
-# deep supervision of the PST's initial joints (ours: it speeds up a short CPU training).
+# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus two
+# of ours: deep supervision of the PST's initial joints (it speeds up a short CPU training) and the
+# joints of the solver's SMPL body (rotation MSE alone let errors add up along the chain: its body's
+# joints were 22 mm worse than the network's own).
 LOSS_WEIGHTS = {"joints": 1.0, "joints_init": 0.5, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5,
-                "pose": 1.0, "betas": 0.5}
+                "pose": 1.0, "betas": 0.5, "smpl_joints": 1.0}
 POSITION_UNIT_M = 0.1  # position losses in decimetres, so the paper's weights balance terms of like size
 
 
@@ -299,6 +332,7 @@ def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
         "anchor_parts": ce(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
         "pose": nn.functional.mse_loss(out["rotations"], rotation_targets(batch)),
         "betas": nn.functional.mse_loss(out["betas"], batch["betas"]),
+        "smpl_joints": position_loss(out["smpl_joints"], batch["joints"] - batch["joints"][:, :, :1]),
     }
 
 
