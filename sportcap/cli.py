@@ -127,7 +127,14 @@ def _bench_tracking(args) -> int:
 def _train(args) -> int:
     from sportcap.sparkle.train import TrainConfig, train
 
-    cfg = TrainConfig.load(args.config)
+    overrides = []
+    for item in args.set:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            print(f"sportcap train: --set {item!r}: expected KEY=VALUE (e.g. model.heads=8)", file=sys.stderr)
+            return 2
+        overrides.append((key, value))
+    cfg = TrainConfig.load(args.config, tuple(overrides))
     if args.steps is not None:
         cfg = TrainConfig(cfg.kind, cfg.model, cfg.data, {**cfg.train, "steps": args.steps}, cfg.source)
     train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device)
@@ -271,6 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, help="run folder: data/ cache, last.pt (resumable), model.pt, log.jsonl, val.json")
     t.add_argument("--data", default=None, help="window cache folder to use or fill (default OUT/data); share it between runs")
     t.add_argument("--steps", type=int, default=None, help="override the config's training steps")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value (dotted key, YAML value), e.g. --set model.swing_twist_init=false; repeatable")
     t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
     t.add_argument("--restart", action="store_true", help="ignore OUT/last.pt instead of resuming from it")
     t.set_defaults(func=_train)

@@ -108,3 +108,26 @@ def test_checkpoint_errors_name_the_file(tmp_path):
         checkpoint.load(bad)
     with pytest.raises(checkpoint.CheckpointError, match="no such"):
         checkpoint.load(tmp_path / "missing.pt")
+
+
+def test_config_overrides_are_validated_like_the_file(tmp_path):
+    _config(tmp_path)
+    p = tmp_path / "sparkle_3.yaml"
+    cfg = TrainConfig.load(p, (("model.swing_twist_init", "false"), ("train.steps", "7")))
+    assert cfg.model["swing_twist_init"] is False and cfg.train["steps"] == 7
+    assert cfg.source.endswith("--set model.swing_twist_init=false --set train.steps=7")  # recorded in the checkpoint
+    with pytest.raises(ConfigError, match="model.swing_twist_init: expected true or false"):
+        TrainConfig.load(p, (("model.swing_twist_init", "maybe"),))
+    with pytest.raises(ConfigError, match="unknown key 'gru_widht'"):
+        TrainConfig.load(p, (("model.gru_widht", "8"),))
+
+
+def test_without_swing_twist_init_the_refinement_starts_from_the_identity(tmp_path):
+    # Table 5's "w/o SSS initialisation" row: the same network, trained with R_init = identity.
+    _config(tmp_path)
+    cfg = TrainConfig.load(tmp_path / "sparkle_3.yaml", (("model.swing_twist_init", "false"),))
+    model = cfg.build_model(load_body_model().data)
+    pts = torch.randn(1, 3, 20, 3) * 0.3 + torch.tensor([0.0, 0.0, 1.0])
+    out = model(pts, torch.ones(1, 3, 20, dtype=torch.bool))
+    assert torch.equal(out["R_init"], torch.eye(3).expand(1, 3, 24, 3, 3))
+    assert torch.allclose(out["rotations"].transpose(-1, -2) @ out["rotations"], torch.eye(3).expand(1, 3, 24, 3, 3), atol=1e-5)

@@ -1,12 +1,15 @@
 """Sparkle's ablations and the direct-regression baseline on held-out trials (the README's pose table).
 
-    python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data [--max-distance 30]
+    python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
+        [--no-sss-init NOINIT/model.pt] [--max-distance 30]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
 Ablations switch modules off at inference in one trained model (Sparkle.forward's `ablate`),
 not retrained per row as the paper's Table 5 is: they measure what each stage contributes to
-this model, not what a model trained without it would reach. Prints a markdown table.
+this model, not what a model trained without it would reach. The exception is "w/o SSS
+initialisation", which has to be trained so (`sportcap train --config configs/model/cpu.yaml
+--set model.swing_twist_init=false`, same cache and steps). Prints a markdown table.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ ROWS = [
     ("  w/o PST offset (initial joints)", "sparkle", frozenset({"offset"})),
     ("  w/o SAE refinement (linear anchors J M_J2A)", "sparkle", frozenset({"sae"})),
     ("  w/o SSS refinement (swing-twist only, mean shape)", "sparkle", frozenset({"refine"})),
+    ("  w/o SSS initialisation (retrained: refinement from the identity)", "no_init", frozenset()),
     ("Direct regression (LiveHPS-style), same data and steps", "baseline", frozenset()),
 ]
 
@@ -35,6 +39,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sparkle", required=True, type=Path)
     p.add_argument("--baseline", type=Path, default=None)
+    p.add_argument("--no-sss-init", type=Path, default=None, help="a model trained with model.swing_twist_init=false")
     p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder (val_*.npz are used)")
     p.add_argument("--max-distance", type=float, default=30.0)
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
@@ -43,8 +48,9 @@ def main(argv=None) -> int:
     try:
         windows = data.Windows(data.read(sorted(a.data.glob("val_*.npz"))), augment=False)
         models = {"sparkle": checkpoint.load(a.sparkle)[0]}
-        if a.baseline:
-            models["baseline"] = checkpoint.load(a.baseline)[0]
+        for key, path in (("baseline", a.baseline), ("no_init", a.no_sss_init)):
+            if path:
+                models[key] = checkpoint.load(path)[0]
     except (ValueError, OSError) as e:
         print(f"eval_sparkle: {e}", file=sys.stderr)
         return 1

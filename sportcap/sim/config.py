@@ -103,8 +103,9 @@ def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
     )
 
 
-def load_yaml(path: str | os.PathLike, schema: Any) -> dict:
-    """Read the YAML file at `path` and return it checked against `schema`, defaults filled in."""
+def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, str], ...] = ()) -> dict:
+    """Read the YAML file at `path` and return it checked against `schema`, defaults filled in;
+    `overrides` are (dotted key, YAML text) pairs set in the file's mapping before the check."""
     source = display_path(path)
     try:
         text = Path(path).read_text()
@@ -117,6 +118,19 @@ def load_yaml(path: str | os.PathLike, schema: Any) -> dict:
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise ConfigError(f"{source}: invalid YAML: {where}{problem}") from None
+    for key, text in overrides:
+        node = data
+        *parents, leaf = key.split(".")
+        for k in parents:
+            if not isinstance(node, dict):
+                break
+            node = node.setdefault(k, {})
+        if not isinstance(node, dict) or not leaf:
+            raise ConfigError(f"{source}: cannot set '{key}'")
+        try:
+            node[leaf] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ConfigError(f"{source}: '{key}={text}': the value is not YAML") from None
     return validate(data, schema, source)
 
 

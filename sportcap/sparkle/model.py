@@ -45,6 +45,7 @@ class ModelConfig:
     ff_width: int = 256  # transformer feed-forward
     solver_width: int = 128
     solver_layers: int = 1
+    swing_twist_init: bool = True  # False: the refinement starts from the identity (Table 5's "w/o SSS init")
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
@@ -283,10 +284,13 @@ class Sparkle(nn.Module):
             out["anchors"] = out["a_init"]
         B, T = points.shape[:2]
         J, A = out["joints"].reshape(B * T, NUM_JOINTS, 3), out["anchors"].reshape(B * T, NUM_ANCHORS, 3)
-        with torch.no_grad():  # analytic initialisation: no gradient through the solver
-            go, bp, _, _ = solve_pose(J.detach(), A.detach(), self.rest_joints.expand(B * T, -1, -1),
-                                      self.rest_anchors.expand(B * T, -1, -1), self.layout, self.anchor_weights)
-            R_init = batch_rodrigues(torch.cat([go, bp], 1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
+        if self.cfg.swing_twist_init:
+            with torch.no_grad():  # analytic initialisation: no gradient through the solver
+                go, bp, _, _ = solve_pose(J.detach(), A.detach(), self.rest_joints.expand(B * T, -1, -1),
+                                          self.rest_anchors.expand(B * T, -1, -1), self.layout, self.anchor_weights)
+                R_init = batch_rodrigues(torch.cat([go, bp], 1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
+        else:
+            R_init = torch.eye(3, dtype=J.dtype, device=J.device).expand(B, T, NUM_JOINTS, 3, 3)
         R, betas = self.solver(R_init, out["joints"], out["anchors"], out["transl"])
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)

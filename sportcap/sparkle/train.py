@@ -35,8 +35,8 @@ _INT = Number(1, 1e9, integer=True)
 _WIDTHS = [Number(1, 1e6, integer=True)]
 SCHEMA = {
     "kind": Optional(Choice(("sparkle", "direct")), "sparkle"),
-    "model": Optional({k: Optional(_WIDTHS if isinstance(v.default, tuple) else _INT) for k, v in
-                       {**ModelConfig.__dataclass_fields__, **BaselineConfig.__dataclass_fields__}.items()}, {}),
+    "model": Optional({k: Optional(bool if isinstance(v.default, bool) else _WIDTHS if isinstance(v.default, tuple) else _INT)
+                       for k, v in {**ModelConfig.__dataclass_fields__, **BaselineConfig.__dataclass_fields__}.items()}, {}),
     "data": {
         "window": Optional(_INT, 8), "max_points": Optional(_INT, 512), "frame_rate_hz": Optional(Number(1, 100), 10.0),
         "distance_m": Optional([Number(0.5, 300)], [5.0, 60.0]), "sensor_height_m": Optional([Number(0, 50)], [1.5, 8.0]),
@@ -61,15 +61,18 @@ class TrainConfig:
     source: str
 
     @staticmethod
-    def load(path: str | os.PathLike) -> "TrainConfig":
-        c = load_yaml(path, SCHEMA)
+    def load(path: str | os.PathLike, overrides: tuple[tuple[str, str], ...] = ()) -> "TrainConfig":
+        """The config at path, with dotted-key overrides (("model.heads", "8"), ...; YAML values) applied
+        before validation, so a bad override is named like a bad key in the file."""
+        c = load_yaml(path, SCHEMA, overrides)
         cls = ModelConfig if c["kind"] == "sparkle" else BaselineConfig
         try:
             cls.from_dict(c["model"])
         except (TypeError, ValueError) as e:
             raise ConfigError(f"{display_path(path)}: {e}") from None
         data_cfg = {k: v for k, v in c["data"].items() if v is not None}
-        return TrainConfig(c["kind"], c["model"], data_cfg, c["train"], display_path(path))
+        source = " ".join([display_path(path), *(f"--set {k}={v}" for k, v in overrides)])
+        return TrainConfig(c["kind"], c["model"], data_cfg, c["train"], source)
 
     def build_model(self, body_data) -> torch.nn.Module:
         if self.kind == "sparkle":
