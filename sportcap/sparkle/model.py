@@ -227,17 +227,6 @@ def rotation_6d(d6: torch.Tensor) -> torch.Tensor:
     return torch.stack([x, y, z], -1)
 
 
-def posed_joints(R: torch.Tensor, rest: torch.Tensor, parents: torch.Tensor) -> torch.Tensor:
-    """Forward kinematics of local rotations R B x T x J x 3 x 3 on rest joints B x J x 3 (from the
-    shape): posed joints B x T x J x 3 about the pelvis."""
-    from sportcap.body.lbs import batch_rigid_transform
-
-    B, T, J = R.shape[:3]
-    posed, _, _ = batch_rigid_transform(R.reshape(B * T, J, 3, 3), rest[:, None].expand(-1, T, -1, -1).reshape(B * T, J, 3), parents)
-    posed = posed.reshape(B, T, J, 3)
-    return posed - posed[:, :, :1]
-
-
 def parameter_count(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
 
@@ -265,9 +254,6 @@ class Sparkle(nn.Module):
         # rest pelvis = pelvis_template + pelvis_dirs @ betas: gives SMPL transl from a predicted pelvis
         self.register_buffer("pelvis_template", body.j_template[0].clone())
         self.register_buffer("pelvis_dirs", body.j_shapedirs[0].clone())  # 3 x S
-        self.register_buffer("j_template", body.j_template.clone())  # for the SMPL joints' loss
-        self.register_buffer("j_shapedirs", body.j_shapedirs.clone())
-        self.register_buffer("parents", torch.as_tensor(PARENTS, dtype=torch.long))
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor, ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
         """points B x T x N x 3 normalised, mask B x T x N. `ablate` switches parts off at inference
@@ -294,17 +280,16 @@ class Sparkle(nn.Module):
         R, betas = self.solver(R_init, out["joints"], out["anchors"], out["transl"])
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)
-        rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs[..., : betas.shape[1]])
-        out.update(R_init=R_init, rotations=R, betas=betas, smpl_joints=posed_joints(R, rest, self.parents))
+        out.update(R_init=R_init, rotations=R, betas=betas)
         return out
 
 
-# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus two
-# of ours: deep supervision of the PST's initial joints (it speeds up a short CPU training) and the
-# joints of the solver's SMPL body (rotation MSE alone let errors add up along the chain: its body's
-# joints were 22 mm worse than the network's own).
+# Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus deep
+# supervision of the PST's initial joints (ours: it speeds up a short CPU training). A loss on the
+# solver body's joints was tried and dropped: at weight 1 it outweighed the rotation MSE and Ang
+# Err was 96 deg after 500 steps (24 without it).
 LOSS_WEIGHTS = {"joints": 1.0, "joints_init": 0.5, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5,
-                "pose": 1.0, "betas": 0.5, "smpl_joints": 1.0}
+                "pose": 1.0, "betas": 0.5}
 POSITION_UNIT_M = 0.1  # position losses in decimetres, so the paper's weights balance terms of like size
 
 
@@ -336,7 +321,6 @@ def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
         "anchor_parts": ce(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
         "pose": nn.functional.mse_loss(out["rotations"], rotation_targets(batch)),
         "betas": nn.functional.mse_loss(out["betas"], batch["betas"]),
-        "smpl_joints": position_loss(out["smpl_joints"], batch["joints"] - batch["joints"][:, :, :1]),
     }
 
 
