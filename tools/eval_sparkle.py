@@ -1,7 +1,7 @@
 """Sparkle's ablations and the direct-regression baseline on held-out trials (the README's pose table).
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
-        [--no-sss-init NOINIT/model.pt] [--max-distance 30]
+        [--no-sss-init NOINIT/model.pt] [--max-distance 30] [--bands 5,10,20,30,45] [--train-check 400]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
@@ -9,7 +9,9 @@ Ablations switch modules off at inference in one trained model (Sparkle.forward'
 not retrained per row as the paper's Table 5 is: they measure what each stage contributes to
 this model, not what a model trained without it would reach. The exception is "w/o SSS
 initialisation", which has to be trained so (`sportcap train --config configs/model/cpu.yaml
---set model.swing_twist_init=false`, same cache and steps). Prints a markdown table.
+--set model.swing_twist_init=false`, same cache and steps). Prints markdown tables: the rows, then
+the full models by distance band and on the first --train-check training windows (unaugmented:
+whether a model underfits or overfits).
 """
 
 from __future__ import annotations
@@ -42,16 +44,21 @@ def main(argv=None) -> int:
     p.add_argument("--no-sss-init", type=Path, default=None, help="a model trained with model.swing_twist_init=false")
     p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder (val_*.npz are used)")
     p.add_argument("--max-distance", type=float, default=30.0)
+    p.add_argument("--bands", default="5,10,20,30,45", help="distance band edges in metres for the second table")
+    p.add_argument("--train-check", type=int, default=400, help="training windows to score as well (0: none)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     try:
-        windows = data.Windows(data.read(sorted(a.data.glob("val_*.npz"))), augment=False)
+        val = data.read(sorted(a.data.glob("val_*.npz")))
+        windows = data.Windows(val, augment=False)
+        edges = [float(x) for x in a.bands.split(",")]
+        train = data.read(sorted(a.data.glob("train_*.npz"))) if a.train_check else None
         models = {"sparkle": checkpoint.load(a.sparkle)[0]}
         for key, path in (("baseline", a.baseline), ("no_init", a.no_sss_init)):
             if path:
                 models[key] = checkpoint.load(path)[0]
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError) as e:  # bad --bands, a missing or foreign file
         print(f"eval_sparkle: {e}", file=sys.stderr)
         return 1
     body = load_body_model()
@@ -66,6 +73,18 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"| {r['row']} | {r['j_err_l']:.1f} | {r['v_err_l']:.1f} | {r['j_err_g']:.1f} | {r['v_err_g']:.1f} | {r['ang_err']:.1f} | "
               f"{r['sparkle_j_err_l']:.1f} / {r['sparkle_j_err_g']:.1f} |")
+    subsets = [(f"held-out, {lo:g}-{hi:g} m", {k: v[(val["distance"] >= lo) & (val["distance"] < hi)] for k, v in val.items()})
+               for lo, hi in zip(edges[:-1], edges[1:])]
+    if train is not None:
+        subsets.append((f"training windows (first {a.train_check})", {k: v[:a.train_check] for k, v in train.items()}))
+    print("\n| model | windows | n | J Err(L) mm | J Err(G) mm | Ang Err deg | network joints J Err(L) mm |")
+    print("|---|---|---|---|---|---|---|")
+    for which, model in models.items():
+        for label, arrays in subsets:
+            m = evaluate(model, data.Windows(arrays, augment=False), body, vertices=True)
+            rows.append({"row": f"{which}: {label}", **m})
+            print(f"| {which} | {label} | {m['person_frames']} | {m['j_err_l']:.1f} | {m['j_err_g']:.1f} | {m['ang_err']:.1f} | "
+                  f"{m['sparkle_j_err_l']:.1f} |")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0
