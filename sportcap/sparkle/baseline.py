@@ -14,7 +14,7 @@ from torch import nn
 
 from sportcap.body.lbs import batch_rigid_transform
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
-from sportcap.sparkle.model import centre_frames, mlp, rotation_6d
+from sportcap.sparkle.model import GROUND_PLANE, centre_frames, mlp, rotation_6d
 
 
 def posed_joints(R: torch.Tensor, rest: torch.Tensor, parents: torch.Tensor) -> torch.Tensor:
@@ -71,7 +71,7 @@ class DirectRegression(nn.Module):
         h, _ = self.gru(torch.cat([f, self.traj_mlp(centroid)], -1))
         R = rotation_6d(self.pose_head(h).reshape(B, T, NUM_JOINTS, 6))
         betas = self.shape_head(h).mean(1)
-        pelvis = self.transl_head(h) + centroid * torch.tensor([1.0, 1.0, 0.0]).to(centroid)  # B x T x 3
+        pelvis = self.transl_head(h) + centroid * GROUND_PLANE.to(centroid)  # B x T x 3
         rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)  # B x 24 x 3
         joints = posed_joints(R, rest, self.parents) + pelvis[:, :, None]
         return {"rotations": R, "betas": betas, "joints": joints, "transl": pelvis}

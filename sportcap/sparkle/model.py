@@ -93,7 +93,7 @@ def _neighbours() -> torch.Tensor:
     return a
 
 
-_XY = torch.tensor([1.0, 1.0, 0.0])  # ground-plane components
+GROUND_PLANE = torch.tensor([1.0, 1.0, 0.0])  # ground-plane components
 
 
 def centre_frames(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,7 +105,7 @@ def centre_frames(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tenso
     """
     m = mask[..., None].to(points.dtype)
     centroid = (points * m).sum(2) / m.sum(2).clamp_min(1)
-    return (points - (centroid * _XY.to(points))[:, :, None]) * m, centroid
+    return (points - (centroid * GROUND_PLANE.to(points))[:, :, None]) * m, centroid
 
 
 def _decoder(width: int, layers: int, cfg: ModelConfig) -> nn.TransformerDecoder:
@@ -137,7 +137,7 @@ class PointAlignedSkeletonTracker(nn.Module):
         f = self.point_mlp(local_in)  # B T N c
         g_frame = (f + (m - 1) * 1e4).max(2).values  # B T c
         h, _ = self.gru(torch.cat([g_frame, self.traj_mlp(centroid)], -1))  # B T g
-        transl = self.transl_head(h) + centroid * _XY.to(centroid)  # a residual on the centroid's ground position
+        transl = self.transl_head(h) + centroid * GROUND_PLANE.to(centroid)  # a residual on the centroid's ground position
         j_init = self.joint_head(h).reshape(B, T, NUM_JOINTS, 3) + transl[..., None, :]
         # 2. part labels per point
         logits = self.seg_head(f, h)  # B T N J+1
