@@ -134,9 +134,9 @@ def _train(args) -> int:
             print(f"sportcap train: --set {item!r}: expected KEY=VALUE (e.g. model.heads=8)", file=sys.stderr)
             return 2
         overrides.append((key, value))
-    cfg = TrainConfig.load(args.config, tuple(overrides))
     if args.steps is not None:
-        cfg = TrainConfig(cfg.kind, cfg.model, cfg.data, {**cfg.train, "steps": args.steps}, cfg.source)
+        overrides.append(("train.steps", str(args.steps)))
+    cfg = TrainConfig.load(args.config, tuple(overrides))
     train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device)
     return 0
 

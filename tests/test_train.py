@@ -131,3 +131,31 @@ def test_without_swing_twist_init_the_refinement_starts_from_the_identity(tmp_pa
     out = model(pts, torch.ones(1, 3, 20, dtype=torch.bool))
     assert torch.equal(out["R_init"], torch.eye(3).expand(1, 3, 24, 3, 3))
     assert torch.allclose(out["rotations"].transpose(-1, -2) @ out["rotations"], torch.eye(3).expand(1, 3, 24, 3, 3), atol=1e-5)
+
+
+def test_an_older_checkpoint_format_is_refused_by_name(tmp_path):
+    # Format-1 weights were trained on uncentred frames: loading them would run, wrongly.
+    old = tmp_path / "old.pt"
+    torch.save({"format": "sportcap-sparkle-1", "kind": "sparkle", "config": {}, "state_dict": {}, "meta": {}}, old)
+    with pytest.raises(checkpoint.CheckpointError, match=r"old.pt: made by another sportcap version \(format sportcap-sparkle-1"):
+        checkpoint.load(old)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": []}, foreign)
+    with pytest.raises(checkpoint.CheckpointError, match="foreign.pt: not a sportcap Sparkle checkpoint"):
+        checkpoint.load(foreign)
+
+
+def test_cli_train_set_and_steps_reach_the_config(tmp_path, monkeypatch, capsys):
+    from sportcap import cli
+    from sportcap.sparkle import train as train_module
+
+    _config(tmp_path)
+    seen = {}
+    monkeypatch.setattr(train_module, "train", lambda cfg, *a, **k: seen.setdefault("cfg", cfg))
+    args = ["train", "--config", str(tmp_path / "sparkle_3.yaml"), "--out", str(tmp_path / "run")]
+    assert cli.main([*args, "--set", "model.swing_twist_init=false", "--steps", "9"]) == 0
+    assert seen["cfg"].model["swing_twist_init"] is False and seen["cfg"].train["steps"] == 9
+    assert cli.main([*args, "--set", "nokey"]) == 2
+    assert "expected KEY=VALUE" in capsys.readouterr().err
+    assert cli.main([*args, "--steps", "0"]) == 1  # validated like the file's train.steps
+    assert "train.steps" in capsys.readouterr().err

@@ -122,9 +122,7 @@ def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, 
         node = data
         *parents, leaf = key.split(".")
         for k in parents:
-            if not isinstance(node, dict):
-                break
-            node = node.setdefault(k, {})
+            node = node.setdefault(k, {}) if isinstance(node, dict) else None
         if not isinstance(node, dict) or not leaf:
             raise ConfigError(f"{source}: cannot set '{key}'")
         try:

@@ -45,10 +45,11 @@ def read(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
         raise CheckpointError(f"{path}: no such checkpoint") from None
     except Exception as e:  # torch raises many types for corrupt or unsafe files
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
-    if isinstance(obj, dict) and str(obj.get("format", "")).startswith("sportcap-sparkle-") and obj["format"] != FORMAT:
-        raise CheckpointError(f"{path}: made by another sportcap version (format {obj['format']}, this one reads {FORMAT}): retrain it")
-    if not isinstance(obj, dict) or obj.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: not a sportcap Sparkle checkpoint (format {obj.get('format') if isinstance(obj, dict) else type(obj).__name__!r})")
+    found = obj.get("format") if isinstance(obj, dict) else type(obj).__name__
+    if found != FORMAT:
+        if str(found).startswith("sportcap-sparkle-"):
+            raise CheckpointError(f"{path}: made by another sportcap version (format {found}, this one reads {FORMAT}): retrain it")
+        raise CheckpointError(f"{path}: not a sportcap Sparkle checkpoint (format {found!r})")
     return obj
 
 
