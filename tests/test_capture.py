@@ -141,6 +141,24 @@ def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(m
             assert np.allclose(r.skeletons[row], est.joints[tid - 1, f - 2], atol=1e-5), (f, tid)
 
 
+def test_the_solver_runs_on_the_temporally_adjusted_skeleton(model):
+    # regression: the temporal step used to move the joints after the solver, so the SMPL body
+    # kept the unsmoothed pose; now the adjusted joints (and anchors with them) go to the solver
+    frames = list(_frames())
+    pts, mask = _pack([1, 2], [frames[i][1] for i in range(8)], 256)
+    p, m = torch.from_numpy(pts), torch.from_numpy(mask)
+    plain = estimate(model, p, m)
+    shift = np.array([0.3, -0.2, 0.1])
+    moved = estimate(model, p, m, smooth=lambda j, c: j + shift)  # a rigid move: the pose cannot change
+    assert np.allclose(moved.joints, plain.joints + shift, atol=1e-5)
+    assert np.allclose(moved.anchors, plain.anchors + shift, atol=1e-5)
+    assert np.allclose(moved.transl, plain.transl + shift, atol=1e-5)
+    assert np.allclose(moved.body_pose, plain.body_pose, atol=1e-4)
+    bent = estimate(model, p, m, smooth=lambda j, c: smooth(j, c, accel_weight=10.0))
+    assert np.allclose(np.ptp(_bones(bent.joints), axis=1), 0, atol=1e-5)  # the skeleton is the smoothed one
+    assert not np.allclose(bent.body_pose, plain.body_pose, atol=1e-3)  # and the pose was solved from it
+
+
 def test_a_track_without_points_in_its_window_is_nan(model):
     frames = list(_frames())
     for r, p in frames[:10]:  # track 2 is reported from frame 5 but no sensor saw it before frame 10

@@ -67,7 +67,7 @@ def test_exact_predictions_score_zero(truth, tmp_path, capsys):
     assert code == 0, err
     s = json.loads(out)
     assert s["matches"] == {"12": 1, "7": 2, "9": 3} and s["player_frames"] == 3 * (T - 2)
-    for m in ("j_err_l", "j_err_g", "v_err_l", "v_err_g"):
+    for m in ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "skeleton_j_err_l", "skeleton_j_err_g"):
         assert s["all"][m] < 0.5, (m, s["all"])
     assert s["all"]["ang_err"] < 0.1
     assert sum(r["n"] for r in s["by_distance"].values()) == s["player_frames"]
@@ -81,10 +81,25 @@ def test_a_global_offset_is_the_global_error_only(truth, tmp_path, capsys):
     code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred / "bodies.npz"), "--json")
     assert code == 0, err
     a = json.loads(out)["all"]
-    assert abs(a["j_err_g"] - 100) < 0.5 and abs(a["v_err_g"] - 100) < 0.5
-    assert a["j_err_l"] < 0.5 and a["v_err_l"] < 0.5 and a["ang_err"] < 0.1
+    assert abs(a["j_err_g"] - 100) < 0.5 and abs(a["v_err_g"] - 100) < 0.5 and abs(a["skeleton_j_err_g"] - 100) < 0.5
+    assert a["j_err_l"] < 0.5 and a["v_err_l"] < 0.5 and a["skeleton_j_err_l"] < 0.5 and a["ang_err"] < 0.1
     code, out, _ = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred))
     assert code == 0 and "within 30 m of a sensor" in out
+
+
+def test_the_skeleton_and_the_smpl_body_are_scored_apart(truth, tmp_path, capsys):
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    arrays["joints"][:, :, 20, 2] += 0.24  # one wrist of the skeleton 240 mm high; the SMPL parameters exact
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
+    assert code == 0, err
+    a = json.loads(out)["all"]
+    assert a["j_err_g"] < 0.5 and a["j_err_l"] < 0.5 and a["v_err_l"] < 0.5
+    assert abs(a["skeleton_j_err_g"] - 10) < 0.5 and abs(a["skeleton_j_err_l"] - 10) < 0.5  # 240 mm / 24 joints
 
 
 def test_bad_and_mismatched_files(truth, tmp_path, capsys):

@@ -133,6 +133,19 @@ def test_without_swing_twist_init_the_refinement_starts_from_the_identity(tmp_pa
     assert torch.allclose(out["rotations"].transpose(-1, -2) @ out["rotations"], torch.eye(3).expand(1, 3, 24, 3, 3), atol=1e-5)
 
 
+def test_table5_rows_trained_without_the_offset_or_the_sae_refinement(tmp_path):
+    _config(tmp_path)
+    pts = torch.randn(1, 3, 20, 3) * 0.3 + torch.tensor([0.0, 0.0, 1.0])
+    mask = torch.ones(1, 3, 20, dtype=torch.bool)
+    for setting, same in (("model.pst_offset", ("joints", "j_init")), ("model.sae_refine", ("anchors", "a_init"))):
+        model = TrainConfig.load(tmp_path / "sparkle_3.yaml", ((setting, "false"),)).build_model(load_body_model().data)
+        out = model(pts, mask)
+        assert torch.equal(out[same[0]], out[same[1]]), setting
+        full = TrainConfig.load(tmp_path / "sparkle_3.yaml").build_model(load_body_model().data)
+        full.load_state_dict(model.state_dict())  # same weights: only the switch differs
+        assert not torch.allclose(full(pts, mask)[same[0]], out[same[0]]), setting
+
+
 def test_an_older_checkpoint_format_is_refused_by_name(tmp_path):
     # Format-1 weights were trained on uncentred frames: loading them would run, wrongly.
     old = tmp_path / "old.pt"

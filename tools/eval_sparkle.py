@@ -1,17 +1,18 @@
 """Sparkle's ablations and the direct-regression baseline on held-out trials (the README's pose table).
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
-        [--no-sss-init NOINIT/model.pt] [--max-distance 30] [--bands 5,10,20,30,45] [--train-check 400]
+        [--no-offset M.pt] [--no-sae M.pt] [--no-sss-init M.pt] [--max-distance 30] \
+        [--bands 5,10,20,30,45] [--train-check 400]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
-Ablations switch modules off at inference in one trained model (Sparkle.forward's `ablate`),
-not retrained per row as the paper's Table 5 is: they measure what each stage contributes to
-this model, not what a model trained without it would reach. The exception is "w/o SSS
-initialisation", which has to be trained so (`sportcap train --config configs/model/cpu.yaml
---set model.swing_twist_init=false`, same cache and steps). Prints markdown tables: the rows, then
-the full models by distance band and on the first --train-check training windows (unaugmented:
-whether a model underfits or overfits).
+Each ablation is reported twice where it can be: switched off at inference in the one trained
+model (Sparkle.forward's `ablate`: what the stage contributes to this model) and, given the
+model, trained without it as the paper's Table 5 is (`sportcap train --config
+configs/model/cpu.yaml --set model.pst_offset=false`, `model.sae_refine=false` or
+`model.swing_twist_init=false`, same cache and steps). "w/o SSS initialisation" exists only
+trained. Prints markdown tables: the rows, then Sparkle and the baseline by distance band and on
+the first --train-check training windows (unaugmented: whether a model underfits or overfits).
 """
 
 from __future__ import annotations
@@ -29,19 +30,24 @@ from sportcap.sparkle.validate import evaluate
 
 ROWS = [
     ("Sparkle (ours, cpu model)", "sparkle", frozenset()),
-    ("  w/o PST offset (initial joints)", "sparkle", frozenset({"offset"})),
-    ("  w/o SAE refinement (linear anchors J M_J2A)", "sparkle", frozenset({"sae"})),
+    ("  w/o PST offset, switched off (initial joints)", "sparkle", frozenset({"offset"})),
+    ("  w/o PST offset, retrained", "no_offset", frozenset()),
+    ("  w/o SAE refinement, switched off (linear anchors J M_J2A)", "sparkle", frozenset({"sae"})),
+    ("  w/o SAE refinement, retrained", "no_sae", frozenset()),
     ("  w/o SSS refinement (swing-twist only, mean shape)", "sparkle", frozenset({"refine"})),
-    ("  w/o SSS initialisation (retrained: refinement from the identity)", "no_init", frozenset()),
+    ("  w/o SSS initialisation, retrained (refinement from the identity)", "no_sss_init", frozenset()),
     ("Direct regression (LiveHPS-style), same data and steps", "baseline", frozenset()),
 ]
+RETRAINED = {"no_offset": "model.pst_offset=false", "no_sae": "model.sae_refine=false", "no_sss_init": "model.swing_twist_init=false"}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sparkle", required=True, type=Path)
     p.add_argument("--baseline", type=Path, default=None)
-    p.add_argument("--no-sss-init", type=Path, default=None, help="a model trained with model.swing_twist_init=false")
+    for key, setting in RETRAINED.items():
+        p.add_argument("--" + key.replace("_", "-"), type=Path, default=None,
+                       help=f"a model trained with --set {setting}")
     p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder (val_*.npz are used)")
     p.add_argument("--max-distance", type=float, default=30.0)
     p.add_argument("--bands", default="5,10,20,30,45", help="distance band edges in metres for the second table")
@@ -55,9 +61,9 @@ def main(argv=None) -> int:
         edges = [float(x) for x in a.bands.split(",")]
         train = data.read(sorted(a.data.glob("train_*.npz"))) if a.train_check else None
         models = {"sparkle": checkpoint.load(a.sparkle)[0]}
-        for key, path in (("baseline", a.baseline), ("no_init", a.no_sss_init)):
-            if path:
-                models[key] = checkpoint.load(path)[0]
+        for key in ("baseline", *RETRAINED):
+            if getattr(a, key):
+                models[key] = checkpoint.load(getattr(a, key))[0]
     except (ValueError, OSError) as e:  # bad --bands, a missing or foreign file
         print(f"eval_sparkle: {e}", file=sys.stderr)
         return 1
@@ -80,6 +86,8 @@ def main(argv=None) -> int:
     print("\n| model | windows | n | J Err(L) mm | J Err(G) mm | Ang Err deg | network joints J Err(L) mm |")
     print("|---|---|---|---|---|---|---|")
     for which, model in models.items():
+        if which in RETRAINED:
+            continue
         for label, arrays in subsets:
             m = evaluate(model, data.Windows(arrays, augment=False), body, vertices=True)
             rows.append({"row": f"{which}: {label}", **m})

@@ -12,10 +12,12 @@ overlap in time, so a player's frames count whichever track followed them.
 
 Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
 
-- J Err(G): mean joint position error in the venue frame; J Err(L): after subtracting each
-  skeleton's own pelvis (root-relative MPJPE);
-- V Err(G) / V Err(L): the same over the mesh vertices posed from the SMPL parameters (predicted
-  and true) through the body model;
+- J Err(G): mean joint position error of the SMPL body (the predicted pose, shape and transl
+  posed through the body model) in the venue frame; J Err(L): after subtracting each body's own
+  pelvis (root-relative MPJPE);
+- V Err(G) / V Err(L): the same over the mesh vertices;
+- skeleton J Err(G) / (L): the same for `bodies.npz`'s `joints` (the network's skeleton after the
+  temporal step), which the SMPL body is solved from;
 - Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included).
 
 Breakdowns: the player's distance to the nearest sensor (pelvis to sensor origin) and occlusion.
@@ -45,8 +47,9 @@ from sportcap.export.bodies import BodiesFormatError, read_bodies
 DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
 HEADLINE_M = 30.0
 OCCLUDER_RADIUS_M = 0.4
-METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err")
-_NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg"}
+METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "skeleton_j_err_l", "skeleton_j_err_g")
+_NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg",
+          "skeleton_j_err_l": "skeleton J Err(L) mm", "skeleton_j_err_g": "skeleton J Err(G) mm"}
 _GT_KEYS = ("betas", "global_orient", "body_pose", "transl", "timestamps_ns")
 _CHUNK = 256  # bodies posed at a time
 
@@ -202,13 +205,15 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
             g = body(f(g_aa[s, :3]), f(g_aa[s, 3:]), f(gt["betas"][p[s]]), f(g_transl[s]))
             q = body(f(p_aa[s, :3]), f(p_aa[s, 3:]), f(pred["betas"][k[s]]), f(pred["transl"][k[s], t[s]]))
             ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
-        gj, pj = g.joints.numpy().astype(np.float64), pred["joints"][k[s], t[s]].astype(np.float64)
+        gj, qj = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
+        sj = pred["joints"][k[s], t[s]].astype(np.float64)
         gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
         mm = lambda x: 1000 * np.linalg.norm(x, axis=-1).mean(-1)  # noqa: E731
-        out["j_err_g"].append(mm(pj - gj))
-        out["j_err_l"].append(mm((pj - pj[:, :1]) - (gj - gj[:, :1])))
+        for name, pj in (("j_err", qj), ("skeleton_j_err", sj)):
+            out[f"{name}_g"].append(mm(pj - gj))
+            out[f"{name}_l"].append(mm((pj - pj[:, :1]) - (gj - gj[:, :1])))
         out["v_err_g"].append(mm(pv - gv))
-        out["v_err_l"].append(mm((pv - q.joints.numpy()[:, :1]) - (gv - gj[:, :1])))
+        out["v_err_l"].append(mm((pv - qj[:, :1]) - (gv - gj[:, :1])))
         out["ang_err"].append(ang.numpy())
     return {m: np.concatenate(v) for m, v in out.items()}
 

@@ -11,7 +11,8 @@ finishes. Frame f's result comes from the window in which f is most central: blo
 [bS, bS + S) are finished by the window [bS - (T - S)/2, bS - (T - S)/2 + T), so a frame leaves
 at most T - (T - S)/2 frames after it arrived. A track's frames without points (before it was
 born, lost, or past the log's end) are masked. Optionally the temporal step
-(sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths.
+(sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths, between the
+network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton.
 
 Memory holds the window's frames and one running shape estimate per track id seen.
 """
@@ -19,6 +20,7 @@ Memory holds the window's frames and one running shape estimate per track id see
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections import deque
 from dataclasses import dataclass
 
@@ -135,21 +137,17 @@ class Capture:
         """One forward call for the windows of `ids`: arrays B x T x ... (see BodyEstimate)."""
         cfg = self.config
         pts, mask = _pack(ids, window, cfg.max_points)
-        est = estimate(self.model, torch.from_numpy(pts), torch.from_numpy(mask))
+        smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
+        est = estimate(self.model, torch.from_numpy(pts), torch.from_numpy(mask), smooth=smooth)
         self.forward_calls += 1
-        joints, transl = est.joints.astype(np.float64), est.transl.astype(np.float64)
-        if cfg.temporal:
-            smoothed = temporal.smooth(joints, est.joint_confidence, cfg.accel_weight)
-            transl = transl + (smoothed[:, :, 0] - joints[:, :, 0])
-            joints = smoothed
         # one shape per track: the running mean of its windows' betas, transl moved to match it
         betas = np.empty_like(est.betas)
         for k, t in enumerate(ids):
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
             self._betas[t] = (total + est.betas[k], n + 1)
             betas[k] = self._betas[t][0] / (n + 1)
-        transl = transl + (_rest_pelvis(self.model, est.betas) - _rest_pelvis(self.model, betas))[:, None]
-        return {"joints": joints, "anchors": est.anchors, "global_orient": est.global_orient, "body_pose": est.body_pose,
+        transl = est.transl + (_rest_pelvis(self.model, est.betas) - _rest_pelvis(self.model, betas))[:, None]
+        return {"joints": est.joints, "anchors": est.anchors, "global_orient": est.global_orient, "body_pose": est.body_pose,
                 "betas": betas, "transl": transl, "joint_confidence": est.joint_confidence}
 
 

@@ -5,6 +5,7 @@ Shapes: B = people, T = window frames, N = points per frame (any count; sampled 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,11 +56,24 @@ def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 
 
 @torch.no_grad()
-def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: bool = True) -> BodyEstimate:
-    """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose)."""
+def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
+             smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> BodyEstimate:
+    """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose).
+
+    smooth: the temporal step, B x T x 24 x 3 joints and B x T x 24 confidence -> adjusted joints
+    (sparkle.temporal.smooth). It runs between the Sparkle and the solver, and each anchor moves
+    with its joint, so the SMPL body is solved from the adjusted skeleton and agrees with it.
+    """
     model.eval()
     pts, m, centre = prepare(points, mask)
-    out = model(pts, m)
+    out = model.perceive(pts, m)
+    confidence = joint_confidence(out["part_logits"], m)
+    if smooth is not None:
+        j = out["joints"].double().cpu().numpy()
+        moved = torch.as_tensor(smooth(j, confidence.cpu().numpy()) - j, dtype=out["joints"].dtype, device=out["joints"].device)
+        out.update(joints=out["joints"] + moved, anchors=out["anchors"] + moved[:, :, model.layout.anchor_joints],
+                   transl=out["transl"] + moved[:, :, 0])
+    out.update(model.solve(out["joints"], out["anchors"], out["transl"]))
     B, T = m.shape[:2]
     R = out["rotations"] if refine else out["R_init"]
     aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B, T, NUM_JOINTS * 3)
@@ -69,4 +83,4 @@ def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: b
     rest_pelvis = model.pelvis_template + betas @ model.pelvis_dirs[:, : betas.shape[1]].T  # B x 3
     transl = joints[:, :, 0] - rest_pelvis[:, None]
     f = lambda x: x.float().cpu().numpy()  # noqa: E731
-    return BodyEstimate(f(joints), f(anchors), f(aa[..., :3]), f(aa[..., 3:]), f(betas), f(transl), f(joint_confidence(out["part_logits"], m)))
+    return BodyEstimate(f(joints), f(anchors), f(aa[..., :3]), f(aa[..., 3:]), f(betas), f(transl), f(confidence))

@@ -45,7 +45,11 @@ class ModelConfig:
     ff_width: int = 256  # transformer feed-forward
     solver_width: int = 128
     solver_layers: int = 1
-    swing_twist_init: bool = True  # False: the refinement starts from the identity (Table 5's "w/o SSS init")
+    # Table 5's rows trained as such: False drops the PST's point-aligned offsets (joints = initial
+    # joints), the SAE's refinement (anchors = J M_J2A), or the swing-twist start (identity rotations)
+    pst_offset: bool = True
+    sae_refine: bool = True
+    swing_twist_init: bool = True
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":
@@ -259,17 +263,29 @@ class Sparkle(nn.Module):
         """points B x T x N x 3 normalised, mask B x T x N. `ablate` switches parts off at inference
         (the paper's Table 5): "offset" (PST's initial joints), "sae" (linear anchors J M_J2A),
         "refine" (the swing-twist pose, mean shape)."""
+        out = self.perceive(points, mask, ablate)
+        return out | self.solve(out["joints"], out["anchors"], out["transl"], ablate)
+
+    def perceive(self, points: torch.Tensor, mask: torch.Tensor, ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
+        """PST and SAE: the Sparkle (joints B x T x J x 3, anchors B x T x K x 3, transl B x T x 3) and
+        the heads' outputs."""
+        out = self.pst(points, mask)
+        if "offset" in ablate or not self.cfg.pst_offset:
+            out.update(joints=out["j_init"], transl=out["j_init"][:, :, 0])
+        out.update(self.sae(out["point_feat"], out["joints"], out["joint_feat"], out["transl"]))
+        if "sae" in ablate or not self.cfg.sae_refine:
+            out["anchors"] = out["a_init"]
+        return out
+
+    def solve(self, joints: torch.Tensor, anchors: torch.Tensor, transl: torch.Tensor,
+              ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
+        """SSS: the swing-twist initialisation, then the learned refinement. joints B x T x J x 3,
+        anchors B x T x K x 3, transl B x T x 3 -> R_init and rotations B x T x J x 3 x 3, betas B x 10."""
         from sportcap.body.lbs import batch_rodrigues
         from sportcap.body.swing_twist import solve_pose
 
-        out = self.pst(points, mask)
-        if "offset" in ablate:
-            out.update(joints=out["j_init"], transl=out["j_init"][:, :, 0])
-        out.update(self.sae(out["point_feat"], out["joints"], out["joint_feat"], out["transl"]))
-        if "sae" in ablate:
-            out["anchors"] = out["a_init"]
-        B, T = points.shape[:2]
-        J, A = out["joints"].reshape(B * T, NUM_JOINTS, 3), out["anchors"].reshape(B * T, NUM_ANCHORS, 3)
+        B, T = joints.shape[:2]
+        J, A = joints.reshape(B * T, NUM_JOINTS, 3), anchors.reshape(B * T, NUM_ANCHORS, 3)
         if self.cfg.swing_twist_init:
             with torch.no_grad():  # analytic initialisation: no gradient through the solver
                 go, bp, _, _ = solve_pose(J.detach(), A.detach(), self.rest_joints.expand(B * T, -1, -1),
@@ -277,11 +293,10 @@ class Sparkle(nn.Module):
                 R_init = batch_rodrigues(torch.cat([go, bp], 1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
         else:
             R_init = torch.eye(3, dtype=J.dtype, device=J.device).expand(B, T, NUM_JOINTS, 3, 3)
-        R, betas = self.solver(R_init, out["joints"], out["anchors"], out["transl"])
+        R, betas = self.solver(R_init, joints, anchors, transl)
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)
-        out.update(R_init=R_init, rotations=R, betas=betas)
-        return out
+        return {"R_init": R_init, "rotations": R, "betas": betas}
 
 
 # Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus deep
