@@ -151,7 +151,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     tracker = Tracker(config.tracker)
     writers = [TracksCsvWriter(out / "tracks.csv"), MotWriter(out / "tracks_mot.txt")]
     if capture is not None:
-        writers.append(BodiesWriter(out / "bodies.npz"))
+        writers.append(BodiesWriter(out / "bodies.npz", pelvis_dirs=capture.pelvis_dirs))
     if config.rrd:
         outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
         writers.append(RerunWriter(out / "session.rrd", static_points=None, venue_outline=outline, body_model=body_model))

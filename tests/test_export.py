@@ -343,6 +343,32 @@ def test_bodies_round_trip(tmp_path, monkeypatch, block_bytes, open_files):
     assert np.isnan(d["betas"][4]).all()  # id 5: never estimated
 
 
+def test_bodies_transl_follows_the_tracks_final_betas(tmp_path):
+    # The capture's shape is a running mean, so a frame's transl was solved against the betas of
+    # its time; in the file every frame must use the track's final betas (pelvis unchanged).
+    frames = list(with_bodies(synthetic(12, n_tracks=3, n_points=30, id_period=5), nan_track=5))
+    last = frames[4]
+    nan_row = last.track_ids == 1
+    frames[4] = dataclasses.replace(last, bodies=dataclasses.replace(
+        last.bodies, **{n: np.where(nan_row.reshape(-1, *[1] * (getattr(last.bodies, n).ndim - 1)), np.nan, getattr(last.bodies, n))
+                        for n in Bodies.SHAPES}))  # id 1's last frame has no estimate
+    dirs = np.random.default_rng(3).normal(0, 0.05, (3, 10))
+    with BodiesWriter(tmp_path / "a.npz") as a, BodiesWriter(tmp_path / "b.npz", pelvis_dirs=dirs) as b:
+        for r in frames:
+            a.write(r)
+            b.write(r)
+    plain, moved = read_bodies(tmp_path / "a.npz"), read_bodies(tmp_path / "b.npz")
+    np.testing.assert_allclose(plain["betas"][0], 1 + 3 / 100)  # id 1's last finite row (frame 3)
+    np.testing.assert_array_equal(plain["betas"], moved["betas"])
+    for r in frames:
+        for row, tid in enumerate(r.track_ids.tolist()):
+            if tid == 5 or not np.isfinite(r.bodies.betas[row]).all():
+                continue
+            pelvis_then = dirs @ r.bodies.betas[row] + r.bodies.transl[row]
+            np.testing.assert_allclose(dirs @ moved["betas"][tid - 1] + moved["transl"][tid - 1, r.frame], pelvis_then, atol=1e-5)
+            np.testing.assert_array_equal(plain["transl"][tid - 1, r.frame], r.bodies.transl[row])
+
+
 _WRITER_RSS = """
 import resource, sys, numpy as np
 from sportcap.export import Bodies, FrameResult

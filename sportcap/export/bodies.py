@@ -6,8 +6,10 @@ Arrays (K tracks in id order, T frames in time order, NaN where a track is absen
     global_orient (K, T, 3), body_pose (K, T, 69), betas (K, 10), transl (K, T, 3),
     joint_confidence (K, T, 24); float32, venue frame, metres, axis-angle radians.
 
-`betas` is a track's last estimate (the capture keeps a running mean per track, so the last is
-the mean over the whole track). `transl` follows SMPL: pelvis = rest pelvis(betas) + transl.
+`betas` is a track's last finite estimate (the capture keeps a running mean per track, so the
+last is the mean over the whole track). `transl` follows SMPL: pelvis = rest pelvis(betas) +
+transl, with the file's betas: given the body model's `pelvis_dirs`, the writer moves each frame's
+transl from the betas it was solved with to the track's final ones.
 
 `BodiesWriter` streams: each frame's rows are appended to a hidden spool file beside the target
 (a fixed-size record per track and frame) and the stamps to another; `close()` transposes the
@@ -51,8 +53,11 @@ class BodiesWriter(AtomicFileWriter):
                 w.write(result)
     """
 
-    def __init__(self, path):
+    def __init__(self, path, pelvis_dirs: np.ndarray | None = None):
+        """pelvis_dirs (3, 10): the rest pelvis's change per unit of each beta (the body model's
+        J0 shape directions); None stores transl as written."""
         super().__init__(path)
+        self._pelvis_dirs = None if pelvis_dirs is None else np.asarray(pelvis_dirs, np.float64)[:, :NUM_BETAS]
         self._spool_path, self._stamps_path = self._tmp + ".rows", self._tmp + ".stamps"
         self._spool = self._stamps = None
         try:
@@ -87,7 +92,8 @@ class BodiesWriter(AtomicFileWriter):
         self._spool.close()
         self._stamps.close()
         try:
-            _assemble(self._tmp, self._spool_path, self._stamps_path, np.array(sorted(self._tracks), np.int64), self._frames)
+            _assemble(self._tmp, self._spool_path, self._stamps_path, np.array(sorted(self._tracks), np.int64), self._frames,
+                      self._pelvis_dirs)
         finally:
             self._remove_scratch()
 
@@ -105,7 +111,7 @@ class BodiesWriter(AtomicFileWriter):
                 pass
 
 
-def _assemble(target: str, spool: str, stamps: str, ids: np.ndarray, frames: int) -> None:
+def _assemble(target: str, spool: str, stamps: str, ids: np.ndarray, frames: int, pelvis_dirs: np.ndarray | None = None) -> None:
     """Dense (K, T, ...) arrays from the frame-ordered spool, written into the npz at target.
 
     The spool holds rows in frame order and the file wants them track by track, so the rows are
@@ -129,11 +135,14 @@ def _assemble(target: str, spool: str, stamps: str, ids: np.ndarray, frames: int
                 os.unlink(bucket)
                 k0, nk = b * tpb, min(tpb, K - b * tpb)
                 k = np.searchsorted(ids, rows["track"]) - k0
+                final = _last_finite(rows["betas"], k, nk)
+                betas[k0:k0 + nk] = final
+                if pelvis_dirs is not None:  # pelvis = J0(row betas) + transl = J0(final) + transl'
+                    rows["transl"] += ((rows["betas"] - final[k]).astype(np.float64) @ pelvis_dirs.T).astype(np.float32)
                 for name, shape in _PER_FRAME.items():
                     dense = np.full((nk, frames, *shape), np.nan, np.float32)
                     dense[k, rows["frame"]] = rows[name]
                     dense.tofile(outs[name])
-                betas[k0 + k] = rows["betas"]  # rows in time order: the last one stays
         finally:
             for f in outs.values():
                 f.close()
@@ -152,6 +161,16 @@ def _assemble(target: str, spool: str, stamps: str, ids: np.ndarray, frames: int
                 os.unlink(p)
             except FileNotFoundError:
                 pass
+
+
+def _last_finite(values: np.ndarray, k: np.ndarray, n: int) -> np.ndarray:
+    """values (R, C) of rows in time order, k (R,) their track in [0, n) -> (n, C): each track's
+    last row without NaN (NaN where it has none; a frame the network had no points for is NaN)."""
+    out = np.full((n, values.shape[1]), np.nan, np.float32)
+    ok = np.flatnonzero(np.isfinite(values).all(1))
+    tracks, first_from_end = np.unique(k[ok][::-1], return_index=True)
+    out[tracks] = values[ok[::-1][first_from_end]]
+    return out
 
 
 def _split_by_block(spool: str, buckets: list[str], ids: np.ndarray, tpb: int) -> None:

@@ -92,6 +92,11 @@ class Capture:
         self.forward_calls = 0
 
     @property
+    def pelvis_dirs(self) -> np.ndarray:
+        """3 x 10: the rest pelvis's change per unit of each beta, for bodies.npz's transl."""
+        return self.model.pelvis_dirs.double().numpy()[:, :NUM_BETAS]
+
+    @property
     def _lead(self) -> int:
         return (self.config.window - self.config.step) // 2
 
