@@ -65,3 +65,16 @@ def test_centre_frames_removes_each_frames_ground_position():
     assert torch.allclose(local[..., 2][mask], pts[..., 2][mask])  # heights kept
     assert (local[0, 2, 3:] == 0).all()  # padding zeroed
     assert torch.allclose(centroid[0, 2], pts[0, 2, :3].mean(0))
+
+
+def test_heading_error_is_the_ground_plane_angle_between_facings():
+    from scipy.spatial.transform import Rotation
+
+    from sportcap.sparkle.validate import heading_error_deg
+
+    stand = Rotation.from_euler("x", 90, degrees=True)  # SMPL's y up -> the scene's z up, facing -y
+    R = lambda yaw, tilt=0.0: torch.as_tensor(  # noqa: E731
+        (Rotation.from_euler("z", yaw, degrees=True) * stand * Rotation.from_euler("x", tilt, degrees=True)).as_matrix(),
+        dtype=torch.float32)
+    got = heading_error_deg(torch.stack([R(30), R(-170), R(0, tilt=40)]), torch.stack([R(0), R(170), R(0)]))
+    assert torch.allclose(got, torch.tensor([30.0, 20.0, 0.0]), atol=1e-3)  # leaning forward keeps the heading

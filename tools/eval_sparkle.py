@@ -83,8 +83,8 @@ def main(argv=None) -> int:
                for lo, hi in zip(edges[:-1], edges[1:])]
     if train is not None:
         subsets.append((f"training windows (first {a.train_check})", {k: v[:a.train_check] for k, v in train.items()}))
-    print("\n| model | windows | n | J Err(L) mm | J Err(G) mm | Ang Err deg | network joints J Err(L) mm |")
-    print("|---|---|---|---|---|---|---|")
+    print("\n| model | windows | n | J Err(L) mm | J Err(G) mm | Ang Err deg | network joints J Err(L) mm | heading err deg | heading > 90 deg % |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for which, model in models.items():
         if which in RETRAINED:
             continue
@@ -92,7 +92,7 @@ def main(argv=None) -> int:
             m = evaluate(model, data.Windows(arrays, augment=False), body, vertices=True)
             rows.append({"row": f"{which}: {label}", **m})
             print(f"| {which} | {label} | {m['person_frames']} | {m['j_err_l']:.1f} | {m['j_err_g']:.1f} | {m['ang_err']:.1f} | "
-                  f"{m['sparkle_j_err_l']:.1f} |")
+                  f"{m['sparkle_j_err_l']:.1f} | {m['heading_err']:.1f} | {m['heading_flip']:.1f} |")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0

@@ -1,7 +1,9 @@
 """Pose errors of a model on cached windows (validation during training, the ablation table).
 
 The paper's metrics: J Err and V Err (mm) root-relative ("L") and in the scene frame ("G"), and
-Ang Err (degrees, mean geodesic angle of the 24 local joint rotations). Windows are normalised
+Ang Err (degrees, mean geodesic angle of the 24 local joint rotations); and the heading error
+(degrees between where the body faces and where it truly faces) with the share of person-frames
+more than 90 degrees off (`heading_flip`, %: front and back confused). Windows are normalised
 (sparkle.data), so a scene-frame error is an error in window coordinates: the offset is exact.
 Joint and vertex errors here are of the final SMPL body (the rotations and shape posed by the body
 model, pelvis at the predicted pelvis), as a user of the SMPL output sees them; `sparkle_j_err_*`
@@ -27,6 +29,14 @@ def _posed(body: BodyModel, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.
     out = body(aa[:, :3], aa[:, 3:], betas.repeat_interleave(T, 0))
     shift = pelvis.reshape(B * T, 1, 3) - out.joints[:, :1]
     return (out.joints + shift).reshape(B, T, NUM_JOINTS, 3), (out.vertices + shift).reshape(B, T, -1, 3)
+
+
+def heading_error_deg(R: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
+    """... x 3 x 3 root rotations (body frame to scene, z up) -> ... degrees in [0, 180] between the
+    directions the bodies face (their z axes) on the ground plane: which way a player looks."""
+    f, g = R[..., :2, 2], R_gt[..., :2, 2]
+    cross = f[..., 0] * g[..., 1] - f[..., 1] * g[..., 0]
+    return torch.rad2deg(torch.atan2(cross, (f * g).sum(-1)).abs())
 
 
 def _errors(j, jg, v, vg) -> dict[str, torch.Tensor]:
@@ -68,9 +78,11 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
         e["sparkle_j_err_g"] = (out["joints"] - b["joints"]).norm(dim=-1).mean(-1)
         aa = matrix_to_axis_angle(out["rotations"].reshape(-1, 3, 3)).reshape(B * T, -1)
         e["ang_err"] = rotation_angle_deg(aa, pose_gt.reshape(B * T, -1)).reshape(B, T, NUM_JOINTS).mean(-1)
+        heading = heading_error_deg(out["rotations"][:, :, 0], rotation_targets(b)[:, :, 0])
+        e["heading_err"], e["heading_flip"] = heading, (heading > 90).to(heading.dtype)
         for k, x in e.items():
             sums[k] = sums.get(k, 0.0) + float(x.sum())
         n += B * T
-    scale = {k: (1.0 if k == "ang_err" else 1000.0) for k in sums}
+    scale = {k: {"ang_err": 1.0, "heading_err": 1.0, "heading_flip": 100.0}.get(k, 1000.0) for k in sums}
     return {k: sums[k] / max(n, 1) * scale[k] for k in sums} | {"person_frames": n}
 
