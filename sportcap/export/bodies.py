@@ -57,7 +57,7 @@ class BodiesWriter(AtomicFileWriter):
         """pelvis_dirs (3, 10): the rest pelvis's change per unit of each beta (the body model's
         J0 shape directions); None stores transl as written."""
         super().__init__(path)
-        self._pelvis_dirs = None if pelvis_dirs is None else np.asarray(pelvis_dirs, np.float64)[:, :NUM_BETAS]
+        self._pelvis_dirs = None if pelvis_dirs is None else np.asarray(pelvis_dirs, np.float64)
         self._spool_path, self._stamps_path = self._tmp + ".rows", self._tmp + ".stamps"
         self._spool = self._stamps = None
         try:

@@ -151,15 +151,9 @@ class Capture:
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
             self._betas[t] = (total + est.betas[k], n + 1)
             betas[k] = self._betas[t][0] / (n + 1)
-        transl = est.transl + (_rest_pelvis(self.model, est.betas) - _rest_pelvis(self.model, betas))[:, None]
+        transl = est.transl + ((est.betas - betas).astype(np.float64) @ self.pelvis_dirs.T)[:, None]  # J0 is linear in betas
         return {"joints": est.joints, "anchors": est.anchors, "global_orient": est.global_orient, "body_pose": est.body_pose,
                 "betas": betas, "transl": transl, "joint_confidence": est.joint_confidence}
-
-
-def _rest_pelvis(model, betas: np.ndarray) -> np.ndarray:
-    """B x 10 betas -> B x 3 rest pelvis of the network's body model (as estimate computes transl)."""
-    tmpl, dirs = model.pelvis_template.double().numpy(), model.pelvis_dirs.double().numpy()
-    return tmpl + betas.astype(np.float64) @ dirs[:, : betas.shape[1]].T
 
 
 def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) -> tuple[np.ndarray, np.ndarray]:

@@ -67,10 +67,10 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
         out = model(pts, mask, ablate) if isinstance(model, Sparkle) else model(pts, mask)
         B, T = mask.shape[:2]
         pose_gt = torch.cat([b["global_orient"], b["body_pose"]], -1)
-        pelvis_gt = b["joints"][:, :, 0]
+        pelvis_gt, R_gt = b["joints"][:, :, 0], rotation_targets(b)
         if vertices:
             j, v = _posed(body, out["rotations"], out["betas"], out["transl"])
-            _, vg = _posed(body, rotation_targets(b), b["betas"], pelvis_gt)
+            _, vg = _posed(body, R_gt, b["betas"], pelvis_gt)
             e = _errors(j, b["joints"], v, vg)
         else:
             e = {}
@@ -78,7 +78,7 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
         e["sparkle_j_err_g"] = (out["joints"] - b["joints"]).norm(dim=-1).mean(-1)
         aa = matrix_to_axis_angle(out["rotations"].reshape(-1, 3, 3)).reshape(B * T, -1)
         e["ang_err"] = rotation_angle_deg(aa, pose_gt.reshape(B * T, -1)).reshape(B, T, NUM_JOINTS).mean(-1)
-        heading = heading_error_deg(out["rotations"][:, :, 0], rotation_targets(b)[:, :, 0])
+        heading = heading_error_deg(out["rotations"][:, :, 0], R_gt[:, :, 0])
         e["heading_err"], e["heading_flip"] = heading, (heading > 90).to(heading.dtype)
         for k, x in e.items():
             sums[k] = sums.get(k, 0.0) + float(x.sum())
