@@ -146,6 +146,7 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     g = torch.Generator().manual_seed(0)
     pts = torch.randn(players, window, points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
     mask = torch.ones(players, window, points, dtype=torch.bool)
+    sensor_xy = torch.tensor([-20.0, 0.0]).expand(players, window, points, 2)  # read by view-aligned models
     rows = []
     print(f"{players} players x {window} frames x {points} points, {threads} CPU thread(s), median of {repeats}")
     print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
@@ -153,10 +154,10 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
         model = TrainConfig.load(find_config("model", name)).build_model(body)
         n = sum(p.numel() for p in model.parameters())
         for dev in devices:
-            m, p, k = model.to(dev), pts.to(dev), mask.to(dev)
+            m, p, k, at = model.to(dev), pts.to(dev), mask.to(dev), sensor_xy.to(dev)
 
             def run():
-                estimate(m, p, k)
+                estimate(m, p, k, sensor_xy=at)
                 if dev == "cuda":
                     torch.cuda.synchronize()
 

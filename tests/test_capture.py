@@ -1,8 +1,11 @@
 """Per-track capture (streaming windows through a random-weight Sparkle) and the temporal step."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from sportcap.body.skeleton import PARENTS
 from sportcap.export import FrameResult
@@ -76,9 +79,10 @@ def test_track_points_moves_each_point_to_the_frame_time():
 
     pts = np.array([[1.0, 1.0, 1.0], [5.0, 5.0, 1.0], [2.0, 2.0, 0.5]], np.float32)
     times = np.array([900_000_000, 0, 1_100_000_000], np.int64)
-    out = track_points(1_000_000_000, times, pts, np.array([1, 0, 1]), [T(), Lost()])
+    at = np.array([[0.0, 0.0], [9.0, 9.0], [-3.0, 4.0]])
+    out = track_points(1_000_000_000, times, pts, np.array([1, 0, 1]), [T(), Lost()], at)
     assert set(out) == {7}
-    assert np.allclose(out[7], [[1.2, 0.9, 1.0], [1.8, 2.1, 0.5]], atol=1e-6)
+    assert np.allclose(out[7], [[1.2, 0.9, 1.0, 0.0, 0.0], [1.8, 2.1, 0.5, -3.0, 4.0]], atol=1e-6)
 
 
 def _frames(n=21, seed=0):
@@ -157,6 +161,42 @@ def test_the_solver_runs_on_the_temporally_adjusted_skeleton(model):
     bent = estimate(model, p, m, smooth=lambda j, c: smooth(j, c, accel_weight=10.0))
     assert np.allclose(np.ptp(_bones(bent.joints), axis=1), 0, atol=1e-5)  # the skeleton is the smoothed one
     assert not np.allclose(bent.body_pose, plain.body_pose, atol=1e-3)  # and the pose was solved from it
+
+
+@pytest.fixture(scope="module")
+def aligned(body):
+    torch.manual_seed(0)
+    return Sparkle(dataclasses.replace(SMALL, view_align=True), body.data).eval()
+
+
+def _turn(x, a):
+    c, s = np.cos(a), np.sin(a)
+    return x @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T
+
+
+def test_a_view_aligned_model_turns_with_the_scene(model, aligned):
+    """Turning the players and the sensors about the vertical turns a view-aligned model's bodies
+    with them (the pose the same); a model without the alignment has no such property."""
+    frames = list(_frames())
+    window = [frames[i][1] for i in range(8)]
+    at = {1: [0.0, -20.0], 2: [40.0, 30.0]}  # each track seen from one sensor
+    rows = [{t: np.concatenate([p, np.broadcast_to(at[t], (len(p), 2))], 1).astype(np.float32) for t, p in w.items()} for w in window]
+    pts, mask = _pack([1, 2], rows, 256)
+    a = 0.7
+    turned = np.concatenate([_turn(pts[..., :3], a), _turn(np.pad(pts[..., 3:], [(0, 0)] * 3 + [(0, 1)]), a)[..., :2]], -1).astype(np.float32)
+    run = lambda m, x: estimate(m, torch.from_numpy(x[..., :3]), torch.from_numpy(mask), sensor_xy=torch.from_numpy(x[..., 3:]))  # noqa: E731
+    base, rot = run(aligned, pts), run(aligned, turned)
+    assert np.allclose(rot.joints, _turn(base.joints, a), atol=1e-4) and np.allclose(rot.transl, _turn(base.transl, a), atol=1e-4)
+    assert np.allclose(rot.body_pose, base.body_pose, atol=1e-3)
+    R = lambda aa: Rotation.from_rotvec(aa.reshape(-1, 3)).as_matrix()  # noqa: E731
+    assert np.allclose(R(rot.global_orient), _turn(np.swapaxes(R(base.global_orient), 1, 2), a).swapaxes(1, 2), atol=1e-4)
+    plain, plain_rot = run(model, pts), run(model, turned)
+    assert not np.allclose(plain_rot.joints, _turn(plain.joints, a), atol=1e-2)
+    with pytest.raises(ValueError, match="view-aligned"):
+        estimate(aligned, torch.from_numpy(pts[..., :3]), torch.from_numpy(mask))
+    # the capture hands the sensor columns through: a stream of such rows runs
+    out, _, _ = _run(aligned, CaptureConfig(window=8), [(r, rows[i] if i < 8 else {}) for i, (r, _) in enumerate(frames[:8])])
+    assert np.isfinite(out[0].skeletons).all()
 
 
 def test_a_track_without_points_in_its_window_is_nan(model):

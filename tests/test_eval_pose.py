@@ -102,6 +102,31 @@ def test_the_skeleton_and_the_smpl_body_are_scored_apart(truth, tmp_path, capsys
     assert abs(a["skeleton_j_err_g"] - 10) < 0.5 and abs(a["skeleton_j_err_l"] - 10) < 0.5  # 240 mm / 24 joints
 
 
+def test_a_tracks_table_beside_the_bodies_breaks_down_by_points(truth, tmp_path, capsys):
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt, drop_frames=(5,))
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    arrays["joints"][0] += [0.0, 0.1, 0.0]  # track 7 (player 2): its skeleton 100 mm off
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    rows = ["frame,timestamp_ns,track_id,x,y,z,vx,vy,length,width,height,n_points,confidence"]
+    for f in range(T):
+        for tid, n in ((7, 30), (9, 150), (12, 500), (99, 10)):  # 99: a track bodies.npz does not have
+            rows.append(f"{f},{f * 100_000_000},{tid},0,0,0,0,0,1,1,1,{n},1")
+    (pred / "tracks.csv").write_text("\n".join(rows) + "\n")
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
+    assert code == 0, err
+    b = json.loads(out)["by_points"]
+    assert [r["n"] for r in b.values()] == [0, 0, T - 1, 0, T - 1, T - 1]  # 0-10, 10-25, 25-50, 50-100, 100-200, >=200
+    assert abs(b["25-50 points"]["skeleton_j_err_g"] - 100) < 0.5 and b[">=200 points"]["skeleton_j_err_g"] < 0.5
+    code, out, _ = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred))
+    assert code == 0 and "| 100-200 points on the track |" in out
+    (pred / "tracks.csv").write_text("frame,timestamp_ns\n1\n")
+    code, _, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred))
+    assert code == 1 and "tracks.csv" in err
+
+
 def test_bad_and_mismatched_files(truth, tmp_path, capsys):
     folder, gt = truth
     pred = _bodies(tmp_path / "pred", gt)

@@ -5,6 +5,7 @@ import torch
 
 from sportcap.motion import library
 from sportcap.sim.samples import BACKGROUND, PersonWindows, SampleConfig, split_of
+from sportcap.sparkle.points import view_azimuth
 
 
 def _take(ds, n):
@@ -38,6 +39,16 @@ def test_more_views_see_more_of_the_person():
     assert three and all(int(s["views"]) == 1 for s in one)
     on = lambda s: int((s["mask"] & (s["part"] < BACKGROUND)).sum())  # noqa: E731
     assert np.mean([on(s) for s in three]) > 1.5 * np.mean([on(s) for s in one])
+    # every point knows the sensor that saw it: the first view stands at the origin
+    for s in one:
+        assert not s["sensor_xy"][s["mask"]].any()
+        pelvis = s["joints"][:, 0, :2].mean(0).numpy()
+        view = float(view_azimuth(s["points"][None], s["sensor_xy"][None], s["mask"][None])[0])
+        assert abs(np.angle(np.exp(1j * (view - np.arctan2(-pelvis[1], -pelvis[0]))))) < np.radians(3)
+    for s in three:
+        at = torch.unique(s["sensor_xy"][s["mask"]], dim=0)
+        assert len(at) <= 3 and (at.norm(dim=1) == 0).any()
+        assert float((s["points"][..., :2] - s["sensor_xy"])[s["mask"]].norm(dim=-1).min()) > 5.0  # the views stand 5-60 m off
 
 
 def test_a_moving_person_stays_in_view():

@@ -7,7 +7,7 @@ import torch
 from sportcap.body.model import load_body_model
 from sportcap.sim.config import ConfigError
 from sportcap.sparkle import checkpoint, data
-from sportcap.sparkle.points import farthest_point_sample, normalise
+from sportcap.sparkle.points import farthest_point_sample, normalise, view_azimuth, yaw_matrix
 from sportcap.sparkle.train import TrainConfig, train
 
 TINY = """
@@ -66,6 +66,37 @@ def test_augmented_windows_keep_smpl_and_joints_consistent(shard):
     assert not torch.allclose(plain["joints"], b["joints"])
 
 
+def test_view_azimuth_is_the_point_weighted_direction_to_the_sensors():
+    pts = torch.tensor([[[[10.0, 0, 1], [10, 1, 1], [10, -1, 1], [0, 10, 1]]]])
+    at = torch.tensor([[[[0.0, 0], [0, 0], [0, 0], [0, 20]]]])
+    mask = torch.tensor([[[True, True, True, False]]])
+    assert torch.allclose(view_azimuth(pts, at, mask), torch.tensor([np.pi]))  # seen from -x
+    mask[..., 3] = True  # a fourth point seen from +y: three votes for -x, one for +y
+    assert torch.allclose(view_azimuth(pts, at, mask), torch.atan2(torch.tensor([1.0]), torch.tensor([-1 - 20 / 101 ** 0.5])))
+    assert float(view_azimuth(pts, at, torch.zeros_like(mask))[0]) == 0.0  # no points: 0
+
+
+def test_view_aligned_windows_rotate_everything_by_the_view(shard):
+    """Aligned windows: rotated by minus the stored view azimuth (exactly without augmentation,
+    within the jitter with it), SMPL parameters and joints rotated together."""
+    w = data.Windows(data.read([shard]), augment=False)
+    plain, aligned = w.batch(np.arange(3)), w.batch(np.arange(3), align=True)
+    Rz = yaw_matrix(-torch.from_numpy(w.a["view"][:3]).float())
+    assert torch.allclose(aligned["joints"], torch.einsum("bij,btkj->btki", Rz, plain["joints"]), atol=1e-5)
+    body = load_body_model()
+    jittered = data.Windows(data.read([shard]), augment=True, drop_max=0.0).batch(np.arange(3), np.random.default_rng(0), align=True)
+    for b in (aligned, jittered):
+        B, T = b["joints"].shape[:2]
+        out = body(b["global_orient"].reshape(-1, 3), b["body_pose"].reshape(-1, 69), b["betas"].repeat_interleave(T, 0))
+        rel = lambda j: j - j[..., :1, :]  # noqa: E731
+        assert float((rel(out.joints.reshape(B, T, 24, 3)) - rel(b["joints"])).norm(dim=-1).max()) < 2e-3
+    # the jitter turns each window by at most VIEW_JITTER about the vertical
+    d = jittered["joints"][:, 0, :, :2] - jittered["joints"][:, 0, :1, :2]
+    e = aligned["joints"][:, 0, :, :2] - aligned["joints"][:, 0, :1, :2]
+    turn = torch.atan2(e[..., 0] * d[..., 1] - e[..., 1] * d[..., 0], (e * d).sum(-1))[:, 1:]
+    assert float(turn.abs().max()) <= data.VIEW_JITTER + 1e-4 and float(turn.abs().max()) > 1e-3
+
+
 def test_read_refuses_a_foreign_shard(tmp_path):
     p = tmp_path / "x.npz"
     np.savez(p, points=np.zeros(3))
@@ -93,6 +124,29 @@ def test_train_writes_a_loadable_checkpoint_resumes_and_is_deterministic(tmp_pat
     resumed = checkpoint.read(train(longer, tmp_path / "a", progress=False))["state_dict"]
     straight = checkpoint.read(train(longer, tmp_path / "c", data_dir=tmp_path / "a" / "data", progress=False))["state_dict"]
     assert all(torch.allclose(resumed[k], straight[k], atol=1e-6) for k in resumed)
+
+
+def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
+    """tools/eval_sparkle.py on a tiny run: the table's rows, --also adding a view-aligned model
+    (scored on view-aligned windows), and a bad --also refused by name."""
+    import json
+    import subprocess
+    import sys
+
+    run = train(_config(tmp_path, steps=1), tmp_path / "s", progress=False)
+    p = tmp_path / "view.yaml"
+    p.write_text(TINY.format(kind="sparkle", model=SMALL, steps=1))
+    aligned = train(TrainConfig.load(p, (("model.view_align", "true"),)), tmp_path / "v", data_dir=tmp_path / "s" / "data", progress=False)
+    assert checkpoint.load(aligned)[0].cfg.view_align
+    cmd = [sys.executable, "tools/eval_sparkle.py", "--sparkle", str(run), "--data", str(tmp_path / "s" / "data"),
+           "--max-distance", "45", "--bands", "5,45", "--train-check", "2"]
+    r = subprocess.run([*cmd, "--also", f"view-aligned={aligned}", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "| view-aligned | " in r.stdout and "| Sparkle (ours, cpu model) |" in r.stdout
+    rows = json.loads((tmp_path / "rows.json").read_text())
+    assert [x["row"] for x in rows if x["row"].startswith("view-aligned")][:2] == ["view-aligned", "view-aligned: held-out, 5-45 m"]
+    bad = subprocess.run([*cmd, "--also", str(aligned)], capture_output=True, text=True)
+    assert bad.returncode == 1 and "expected LABEL=MODEL.pt" in bad.stderr
 
 
 def test_baseline_trains_on_the_same_cache(tmp_path):

@@ -2,7 +2,7 @@
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
         [--no-offset M.pt] [--no-sae M.pt] [--no-sss-init M.pt] [--max-distance 30] \
-        [--bands 5,10,20,30,45] [--train-check 400]
+        [--bands 5,10,20,30,45] [--train-check 400] [--also LABEL=M.pt ...]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
@@ -13,6 +13,8 @@ configs/model/cpu.yaml --set model.pst_offset=false`, `model.sae_refine=false` o
 `model.swing_twist_init=false`, same cache and steps). "w/o SSS initialisation" exists only
 trained. Prints markdown tables: the rows, then Sparkle and the baseline by distance band and on
 the first --train-check training windows (unaugmented: whether a model underfits or overfits).
+`--also` adds any other model as a row of both tables (e.g. one trained with another input frame:
+view-aligned models get view-aligned windows, the others the stored ones).
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-distance", type=float, default=30.0)
     p.add_argument("--bands", default="5,10,20,30,45", help="distance band edges in metres for the second table")
     p.add_argument("--train-check", type=int, default=400, help="training windows to score as well (0: none)")
+    p.add_argument("--also", action="append", default=[], metavar="LABEL=MODEL.pt", help="another model to score (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -64,12 +67,19 @@ def main(argv=None) -> int:
         for key in ("baseline", *RETRAINED):
             if getattr(a, key):
                 models[key] = checkpoint.load(getattr(a, key))[0]
-    except (ValueError, OSError) as e:  # bad --bands, a missing or foreign file
+        extra = []
+        for item in a.also:
+            label, sep, path = item.partition("=")
+            if not sep or not label or not path:
+                raise ValueError(f"--also {item!r}: expected LABEL=MODEL.pt")
+            models[label] = checkpoint.load(path)[0]
+            extra.append((label, label, frozenset()))
+    except (ValueError, OSError) as e:  # bad --bands or --also, a missing or foreign file
         print(f"eval_sparkle: {e}", file=sys.stderr)
         return 1
     body = load_body_model()
     rows = []
-    for name, which, ablate in ROWS:
+    for name, which, ablate in ROWS + extra:
         if which in models:
             m = evaluate(models[which], windows, body, ablate=ablate, max_distance_m=a.max_distance)
             rows.append({"row": name.strip(), **m})

@@ -24,7 +24,10 @@ Breakdowns: the player's distance to the nearest sensor (pelvis to sensor origin
 Occlusion, from the ground truth only: a sensor's view of a player is blocked when another
 player's pelvis lies between them on the ground plane within `OCCLUDER_RADIUS_M` of the sight
 line (a body's half width plus a margin); the breakdown is by the number of sensors with a clear
-view. "Within 30 m" (of some sensor) is the headline row.
+view. "Within 30 m" (of some sensor) is the headline row. With the result folder's tracks.csv
+beside bodies.npz, also by the points the detector gave the track in that frame: how well the
+player was actually seen (distance alone overstates it near a pole, whose field of view passes
+over a close player's head).
 """
 
 from __future__ import annotations
@@ -43,8 +46,10 @@ from sportcap.atomic import atomic_path, check_shapes, read_npz
 from sportcap.body.lbs import rotation_angle_deg
 from sportcap.body.model import load_body_model
 from sportcap.export.bodies import BodiesFormatError, read_bodies
+from sportcap.export.tables import read_tracks_csv
 
 DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
+POINT_BINS = (0, 10, 25, 50, 100, 200, np.inf)
 HEADLINE_M = 30.0
 OCCLUDER_RADIUS_M = 0.4
 METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "skeleton_j_err_l", "skeleton_j_err_g")
@@ -148,8 +153,28 @@ def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) 
     return match
 
 
-def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0, body_model=None) -> dict:
-    """Scores of bodies.npz arrays `pred` against gt.npz arrays `gt` (see the module docstring)."""
+def track_point_counts(path: str | Path, pred: dict) -> np.ndarray:
+    """K x T points per track and frame of bodies.npz arrays `pred`, from the tracks.csv at path
+    (-1 where the table has no row)."""
+    try:
+        c = read_tracks_csv(path)
+        stamp, tid, n = c["timestamp_ns"], c["track_id"], c["n_points"]
+    except (ValueError, KeyError) as e:
+        raise PoseEvalError(f"{path}: not a tracks table ({e})") from None
+    out = np.full((len(pred["track_ids"]), len(pred["timestamps_ns"])), -1, np.int64)
+    row = {int(t): k for k, t in enumerate(pred["track_ids"])}
+    t = np.searchsorted(pred["timestamps_ns"], stamp)
+    k = np.array([row.get(int(x), -1) for x in tid], np.int64)
+    ok = (k >= 0) & (t < out.shape[1])
+    ok[ok] &= pred["timestamps_ns"][t[ok]] == stamp[ok]
+    out[k[ok], t[ok]] = n[ok]
+    return out
+
+
+def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0, body_model=None,
+                  points: np.ndarray | None = None) -> dict:
+    """Scores of bodies.npz arrays `pred` against gt.npz arrays `gt` (see the module docstring);
+    points: K x T detector points per track and frame (track_point_counts), for `by_points`."""
     body = body_model or load_body_model()
     i, w, inside = interpolation(gt["timestamps_ns"].astype(np.int64), pred["timestamps_ns"].astype(np.int64))
     with torch.no_grad():
@@ -174,6 +199,11 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
     bins = {}
     for lo, hi in zip(DISTANCE_BINS_M[:-1], DISTANCE_BINS_M[1:]):
         bins[f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">{lo:g} m"] = _summary(errors, (dist >= lo) & (dist < hi))
+    by_points = {}
+    if points is not None:
+        n = points[k, t]
+        for lo, hi in zip(POINT_BINS[:-1], POINT_BINS[1:]):
+            by_points[f"{lo:g}-{hi:g} points" if np.isfinite(hi) else f">={lo:g} points"] = _summary(errors, (n >= lo) & (n < hi))
     return {
         "players": int(gt["transl"].shape[0]), "tracks": int(len(pred["track_ids"])), "matched_tracks": len(match),
         "matches": {int(pred["track_ids"][a]): int(gt["player_ids"][b]) if "player_ids" in gt else b + 1 for a, b in match.items()},
@@ -182,6 +212,7 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
         f"within_{HEADLINE_M:g}m": _summary(errors, dist < HEADLINE_M),
         "by_distance": bins,
         "by_clear_views": {str(v): _summary(errors, views == v) for v in range(len(sensors) + 1)},
+        "by_points": by_points,
         "occlusion": f"sensors with a clear view: no other player's pelvis within {OCCLUDER_RADIUS_M} m of the "
                      "ground-plane sight line from the sensor to the player, between them",
     }
@@ -227,6 +258,7 @@ def format_table(s: dict) -> str:
     rows = [("all", s["all"]), (f"within {HEADLINE_M:g} m of a sensor", s[f"within_{HEADLINE_M:g}m"])]
     rows += [(f"distance {b}", v) for b, v in s["by_distance"].items()]
     rows += [(f"{v} clear sensor view(s)", r) for v, r in s["by_clear_views"].items()]
+    rows += [(f"{b} on the track", r) for b, r in s["by_points"].items()]
     f = lambda v: "n/a" if v is None else f"{v:.1f}"  # noqa: E731
     lines = ["| player-frames | n | " + " | ".join(_NAMES[m] for m in METRICS) + " |", "|---" * (len(METRICS) + 2) + "|"]
     lines += [f"| {name} | {r['n']} | " + " | ".join(f(r[m]) for m in METRICS) + " |" for name, r in rows]
@@ -259,7 +291,9 @@ def main_eval_pose(argv: list[str] | None = None) -> int:
         gt, pred = read_ground_truth(args.gt), read_bodies(pred_path)
         if gt["betas"].shape[1] != pred["betas"].shape[1]:
             raise PoseEvalError(f"{pred_path}: {pred['betas'].shape[1]} shape coefficients, the ground truth {args.gt} has {gt['betas'].shape[1]}")
-        scores = evaluate_pose(gt, pred, sensor_positions(args.gt), args.gate)
+        table = pred_path.parent / "tracks.csv"
+        points = track_point_counts(table, pred) if table.is_file() else None
+        scores = evaluate_pose(gt, pred, sensor_positions(args.gt), args.gate, points=points)
         if not scores["player_frames"]:
             raise PoseEvalError(f"{pred_path}: no frame matches the ground truth {args.gt} in time and place")
     except (PoseEvalError, BodiesFormatError) as e:

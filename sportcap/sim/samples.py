@@ -1,7 +1,8 @@
 """Training samples for Sparkle, simulated on the fly and streamed to torch (no files).
 
 A sample is a window of T frames of one person seen by one LiDAR: the points that hit the person
-(and whatever occludes it or lies around it), per-point body-part and anchor labels, and the
+(and whatever occludes it or lies around it), where the sensor that saw each point stands, per-point
+body-part and anchor labels, and the
 person's joints, anchors and SMPL parameters. Each window draws a library clip (split by CMU
 trial), a body shape, a sensor preset, a distance of 5-60 m, a sensor height and 0-3 occluding
 players between the sensor and the person or in contact with it, then casts only the rays aimed
@@ -203,11 +204,13 @@ class PersonWindows(torch.utils.data.IterableDataset):
         part = np.full((T, cfg.max_points), BACKGROUND, np.int64)
         anchor = np.full((T, cfg.max_points), -1, np.int64)
         mask = np.zeros((T, cfg.max_points), bool)
+        sensor_xy = np.zeros((T, cfg.max_points, 2), np.float32)
         for t in range(T):
             caster.set_bodies(verts[:, t])
             got = [self._hits(caster, spec, o, self._near_rays(pattern, az, el, o, tilt, track[t]), track[t], rng)
                    for o, tilt in zip(origins, tilts)]
             p = np.concatenate([g[0] for g in got])
+            seen_from = np.concatenate([np.repeat(o[None, :2], len(g[0]), 0) for o, g in zip(origins, got)])
             body_hit = np.concatenate([g[1] for g in got])
             vert = np.concatenate([g[2] for g in got])
             keep = np.arange(len(p))
@@ -216,6 +219,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             n = len(keep)
             pts[t, :n] = p[keep]
             mask[t, :n] = True
+            sensor_xy[t, :n] = seen_from[keep]
             part[t, :n] = np.where(body_hit[keep], self.model.data.sparkle.vertex_joints[vert[keep]], BACKGROUND)
             anchor[t, :n] = np.where(body_hit[keep], self.anchor_of_vertex[vert[keep]], -1)
         s = self.model.data.sparkle
@@ -223,7 +227,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
         A = verts[0][:, s.anchor_vertices]
         return {
             "points": torch.from_numpy(pts), "mask": torch.from_numpy(mask), "part": torch.from_numpy(part),
-            "anchor": torch.from_numpy(anchor), "joints": f32(J), "anchors": f32(A),
+            "anchor": torch.from_numpy(anchor), "sensor_xy": torch.from_numpy(sensor_xy), "joints": f32(J), "anchors": f32(A),
             "global_orient": f32(pose[:T, :3]), "body_pose": f32(pose[:T, 3:]),
             "betas": f32(bodies[0][2]), "transl": f32(bodies[0][1]),
             "distance": torch.tensor(d, dtype=torch.float32), "occluders": torch.tensor(k),

@@ -32,6 +32,7 @@ class BaselineConfig:
     traj_width: int = 32
     gru_width: int = 192
     head_widths: tuple[int, ...] = (256, 128)
+    view_align: bool = False  # as Sparkle's (sparkle.model.ModelConfig)
 
     @staticmethod
     def from_dict(d: dict) -> "BaselineConfig":

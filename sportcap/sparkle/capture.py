@@ -60,12 +60,13 @@ class CaptureConfig:
 
 
 def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_cluster: np.ndarray,
-                 tracks) -> dict[int, np.ndarray]:
-    """Each matched track's points at the frame's time.
+                 tracks, sensor_xy: np.ndarray) -> dict[int, np.ndarray]:
+    """Each matched track's points at the frame's time, with where their sensors stand.
 
-    times_ns (M,) int64 and moving_points (M, 3) of the frame's moving points, point_cluster (M,)
-    their detection (-1: none); tracks: TrackState-like (track_id, detection, velocity (2,) m/s).
-    Returns {track id: (n, 3) float32 venue frame}, each point moved by velocity x (stamp - its time).
+    times_ns (M,) int64, moving_points (M, 3) and sensor_xy (M, 2) (the position of the sensor that
+    saw each) of the frame's moving points, point_cluster (M,) their detection (-1: none); tracks:
+    TrackState-like (track_id, detection, velocity (2,) m/s). Returns {track id: (n, 5) float32,
+    venue frame: x, y, z, sensor x, sensor y}, each point moved by velocity x (stamp - its time).
     """
     out = {}
     for t in tracks:
@@ -74,13 +75,14 @@ def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray,
         sel = np.flatnonzero(point_cluster == t.detection)
         p = moving_points[sel].astype(np.float64)
         p[:, :2] += ((int(stamp_ns) - times_ns[sel]) * 1e-9)[:, None] * np.asarray(t.velocity, np.float64)[None, :2]
-        out[int(t.track_id)] = p.astype(np.float32)
+        out[int(t.track_id)] = np.concatenate([p, sensor_xy[sel]], 1).astype(np.float32)
     return out
 
 
 class Capture:
-    """Streams FrameResults through the model: `push` each frame (with `track_points`), write what
-    it returns; `flush` at the end returns the rest. Results come back in order, each with
+    """Streams FrameResults through the model: `push` each frame (with `track_points`: rows of x, y,
+    z and, which a view-aligned model needs, the sensor's x, y), write what it returns; `flush` at
+    the end returns the rest. Results come back in order, each with
     `skeletons` and `bodies` set (NaN rows for tracks the network had no points of)."""
 
     def __init__(self, model: torch.nn.Module, config: CaptureConfig):
@@ -143,7 +145,9 @@ class Capture:
         cfg = self.config
         pts, mask = _pack(ids, window, cfg.max_points)
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
-        est = estimate(self.model, torch.from_numpy(pts), torch.from_numpy(mask), smooth=smooth)
+        pts = torch.from_numpy(pts)
+        est = estimate(self.model, pts[..., :3], torch.from_numpy(mask), smooth=smooth,
+                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None)
         self.forward_calls += 1
         # one shape per track: the running mean of its windows' betas, transl moved to match it
         betas = np.empty_like(est.betas)
@@ -157,13 +161,15 @@ class Capture:
 
 
 def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) -> tuple[np.ndarray, np.ndarray]:
-    """B x T x N x 3 float32 points (valid first in every row, N <= max_points) and B x T x N mask;
-    rows with more than max_points points are farthest point sampled (one batched call)."""
+    """B x T x N x C float32 rows (points x, y, z, then any per-point columns; valid first in every
+    row, N <= max_points) and B x T x N mask; rows with more than max_points points are farthest
+    point sampled on x, y, z (one batched call)."""
     B, T = len(ids), len(window)
-    rows = [[w.get(t, np.zeros((0, 3), np.float32)) for w in window] for t in ids]
+    C = next((r.shape[1] for w in window for r in w.values()), 3)
+    rows = [[w.get(t, np.zeros((0, C), np.float32)) for w in window] for t in ids]
     counts = np.array([[len(r) for r in row] for row in rows]).reshape(B, T)
     n = max(1, min(int(counts.max(initial=0)), max_points))
-    pts = np.zeros((B, T, n, 3), np.float32)
+    pts = np.zeros((B, T, n, C), np.float32)
     mask = np.zeros((B, T, n), bool)
     big = [(b, t) for b in range(B) for t in range(T) if counts[b, t] > max_points]
     for b in range(B):
@@ -173,11 +179,11 @@ def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) 
                 mask[b, t, : counts[b, t]] = True
     if big:
         m = max(counts[b, t] for b, t in big)
-        src = np.zeros((len(big), m, 3), np.float32)
+        src = np.zeros((len(big), m, C), np.float32)
         valid = np.zeros((len(big), m), bool)
         for i, (b, t) in enumerate(big):
             src[i, : counts[b, t]], valid[i, : counts[b, t]] = rows[b][t], True
-        idx, _ = farthest_point_sample(torch.from_numpy(src), torch.from_numpy(valid), max_points)
+        idx, _ = farthest_point_sample(torch.from_numpy(src[..., :3]), torch.from_numpy(valid), max_points)
         picked = gather_points(torch.from_numpy(src), idx).numpy()
         for i, (b, t) in enumerate(big):
             pts[b, t], mask[b, t] = picked[i], True

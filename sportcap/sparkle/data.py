@@ -2,9 +2,11 @@
 
 Simulating a window costs ~0.1 s of CPU (posing meshes, casting rays), a training step on it
 ~5 ms, so the trainer does not simulate on the fly: `build` writes shards of windows (points
-farthest-point sampled to 256 and normalised, so float16 keeps millimetres) and `Windows` serves
-them with a fresh random rotation about the vertical and point dropout each time, which is exact
-for this data (a person seen from another azimuth) and multiplies the variety of a small cache.
+farthest-point sampled to 256 and normalised, so float16 keeps millimetres, and the azimuth the
+window is seen from) and `Windows` serves them with a rotation about the vertical and point
+dropout each time. The rotation is random (exact for this data: a person seen from another
+azimuth, which multiplies the variety of a small cache) or, for a view-aligned model, the one that
+puts the seeing sensors on the +x side, jittered a little.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, view_azimuth, yaw_matrix
 
-DATA_VERSION = "sportcap-windows-1"
+DATA_VERSION = "sportcap-windows-2"  # 2: the view azimuth
 KEYS_F16 = ("points",)
-KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance")
+KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")
+VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact in the pipeline, so only a little
 KEYS_INT = ("part", "anchor", "occluders", "views", "sensor")
 
 
@@ -42,6 +45,7 @@ def build(cfg: SampleConfig, windows: int, path: str | os.PathLike, progress: bo
         s = next(it)
         idx, valid = farthest_point_sample(s["points"], s["mask"], NUM_POINTS)
         pts = gather_points(s["points"], idx)
+        cols["view"].append(view_azimuth(pts[None], gather_points(s["sensor_xy"], idx)[None], valid[None])[0].numpy())
         pts, centre = normalise(pts[None], valid[None])
         cols["points"].append(pts[0].numpy().astype(np.float16))
         cols["mask"].append(valid.numpy())
@@ -91,23 +95,30 @@ class Windows(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.a["points"])
 
-    def batch(self, index: np.ndarray, rng: np.random.Generator | None = None) -> dict[str, torch.Tensor]:
-        """Windows `index` as one batch; with augment, a random yaw and point dropout per window."""
+    def batch(self, index: np.ndarray, rng: np.random.Generator | None = None, align: bool = False) -> dict[str, torch.Tensor]:
+        """Windows `index` as one batch. With augment: a yaw and point dropout per window, the yaw
+        random, or with align the view-aligning one plus up to VIEW_JITTER. Without augment: the
+        stored frame, or with align exactly the view-aligned one (as the pipeline feeds it)."""
         a, B = self.a, len(index)
         f = lambda x: torch.from_numpy(np.ascontiguousarray(x)).float()  # noqa: E731
         pts, J, A = f(a["points"][index]), f(a["joints"][index]), f(a["anchors"][index])
         mask = torch.from_numpy(a["mask"][index])
         go = f(a["global_orient"][index])
-        if self.augment:
+        yaw = None
+        if align:
+            yaw = -f(a["view"][index])
+            if self.augment:
+                yaw = yaw + torch.from_numpy(rng.uniform(-VIEW_JITTER, VIEW_JITTER, B)).float()
+        elif self.augment:
             yaw = torch.from_numpy(rng.uniform(-np.pi, np.pi, B)).float()
-            c, s = torch.cos(yaw), torch.sin(yaw)
-            Rz = torch.zeros(B, 3, 3)
-            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -s, s, c, 1
+        if yaw is not None:
+            Rz = yaw_matrix(yaw)
             rot = lambda x: torch.einsum("bij,b...j->b...i", Rz, x)  # noqa: E731
             pts, J, A = rot(pts), rot(J), rot(A)
             T = go.shape[1]
             G = batch_rodrigues(go.reshape(-1, 3)).reshape(B, T, 3, 3)
             go = matrix_to_axis_angle((Rz[:, None] @ G).reshape(-1, 3, 3)).reshape(B, T, 3)
+        if self.augment:
             drop = torch.from_numpy(rng.uniform(0, self.drop_max, (B, 1, 1))).float()
             mask = mask & (torch.from_numpy(rng.random(mask.shape)).float() >= drop)
             pts = pts * mask[..., None]

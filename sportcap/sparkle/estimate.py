@@ -13,7 +13,7 @@ import torch
 
 from sportcap.body.lbs import matrix_to_axis_angle
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, view_azimuth, yaw_matrix
 
 NUM_POINTS = 256  # the paper's farthest-point-sampled input size
 
@@ -31,18 +31,22 @@ class BodyEstimate:
     joint_confidence: np.ndarray  # B x T x 24 in [0, 1]
 
 
-def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS):
-    """Sample each frame to k points, normalise each window, trim unused padding.
+def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS, sensor_xy: torch.Tensor | None = None):
+    """Sample each frame to k points, normalise each window, trim unused padding; with sensor_xy
+    (B x T x N x 2, the position of the sensor that saw each point) also the window's view azimuth
+    over the sampled points (sparkle.points.view_azimuth), else None.
 
-    points B x T x N x 3 venue frame, mask B x T x N -> (points B x T x k' x 3, mask, centre B x 3).
+    points B x T x N x 3 venue frame, mask B x T x N -> (points B x T x k' x 3, mask, centre B x 3, view B).
     """
     prefix = bool((mask[..., 1:] <= mask[..., :-1]).all())  # valid points first in every row
     if points.shape[-2] > k or not prefix:
         idx, valid = farthest_point_sample(points, mask, min(k, points.shape[-2]))
         points, mask = gather_points(points, idx), valid
+        sensor_xy = None if sensor_xy is None else gather_points(sensor_xy, idx)
+    view = None if sensor_xy is None else view_azimuth(points, sensor_xy, mask)
     points, centre = normalise(points, mask)
     points, mask = trim(points, mask)
-    return points, mask, centre
+    return points, mask, centre, view
 
 
 def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -57,15 +61,25 @@ def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 
 @torch.no_grad()
 def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
-             smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> BodyEstimate:
+             smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+             sensor_xy: torch.Tensor | None = None) -> BodyEstimate:
     """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose).
+
+    sensor_xy: B x T x N x 2, where the sensor that saw each point stands (venue frame); a
+    view-aligned model (ModelConfig.view_align) needs it, others ignore it. Such a model sees each
+    window rotated about its centre so the view azimuth is 0, and its outputs are rotated back.
 
     smooth: the temporal step, B x T x 24 x 3 joints and B x T x 24 confidence -> adjusted joints
     (sparkle.temporal.smooth). It runs between the Sparkle and the solver, and each anchor moves
     with its joint, so the SMPL body is solved from the adjusted skeleton and agrees with it.
     """
     model.eval()
-    pts, m, centre = prepare(points, mask)
+    align = model.cfg.view_align
+    if align and sensor_xy is None:
+        raise ValueError("this checkpoint is view-aligned: estimate needs each point's sensor position (sensor_xy)")
+    pts, m, centre, view = prepare(points, mask, sensor_xy=sensor_xy if align else None)
+    if align:
+        pts = torch.einsum("bij,btnj->btni", yaw_matrix(-view), pts)
     out = model.perceive(pts, m)
     confidence = joint_confidence(out["part_logits"], m)
     if smooth is not None:
@@ -76,10 +90,15 @@ def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: b
     out.update(model.solve(out["joints"], out["anchors"], out["transl"]))
     B, T = m.shape[:2]
     R = out["rotations"] if refine else out["R_init"]
+    joints, anchors = out["joints"], out["anchors"]
+    if align:  # back to the venue's axes: positions, and the root rotation (the others are local)
+        back = yaw_matrix(view)
+        joints, anchors = (torch.einsum("bij,btkj->btki", back, x) for x in (joints, anchors))
+        R = torch.cat([back[:, None, None] @ R[:, :, :1], R[:, :, 1:]], 2)
     aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B, T, NUM_JOINTS * 3)
     betas = out["betas"]
     c = centre[:, None, None]
-    joints, anchors = out["joints"] + c, out["anchors"] + c
+    joints, anchors = joints + c, anchors + c
     rest_pelvis = model.pelvis_template + betas @ model.pelvis_dirs[:, : betas.shape[1]].T  # B x 3
     transl = joints[:, :, 0] - rest_pelvis[:, None]
     f = lambda x: x.float().cpu().numpy()  # noqa: E731

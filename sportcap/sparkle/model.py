@@ -50,6 +50,9 @@ class ModelConfig:
     pst_offset: bool = True
     sae_refine: bool = True
     swing_twist_init: bool = True
+    # input frame: True rotates each window so its seeing sensors lie on the +x side (sparkle.data),
+    # which tells the network which surface it sees; False: any azimuth (random yaw in training)
+    view_align: bool = False
 
     @staticmethod
     def from_dict(d: dict) -> "ModelConfig":

@@ -59,6 +59,30 @@ def normalise(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, t
     return (points - centre[:, None, None]) * m, centre
 
 
+def view_azimuth(points: torch.Tensor, sensor_xy: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """The direction a window is seen from: the azimuth (radians) of the mean of the unit ground-plane
+    vectors from each valid point to the sensor that saw it (each point votes for its sensor).
+
+    Args:
+        points: B x T x N x 3; sensor_xy: B x T x N x 2 (the seeing sensor's position, same frame);
+        mask: B x T x N.
+    Returns:
+        B azimuths; 0 for a window without points.
+    """
+    d = sensor_xy.to(points.dtype) - points[..., :2]
+    d = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6) * mask[..., None].to(points.dtype)
+    s = d.sum((1, 2))
+    return torch.atan2(s[:, 1], s[:, 0])
+
+
+def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
+    """B angles (radians) -> B x 3 x 3 rotations about the vertical."""
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    R = torch.zeros(*yaw.shape, 3, 3, dtype=yaw.dtype, device=yaw.device)
+    R[..., 0, 0], R[..., 0, 1], R[..., 1, 0], R[..., 1, 1], R[..., 2, 2] = c, -s, s, c, 1
+    return R
+
+
 def trim(points: torch.Tensor, mask: torch.Tensor, *others: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """Drop padding columns no row uses (valid points come first in each row): the batch's N
     becomes its largest point count, which is most of the network's cost on sparse players."""

@@ -156,7 +156,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     while step < t["steps"]:
         model.train()
         rng = np.random.default_rng([t["seed"], step])
-        b = tr.batch(rng.integers(0, len(tr), t["batch"]), rng)
+        b = tr.batch(rng.integers(0, len(tr), t["batch"]), rng, align=model.cfg.view_align)
         b["points"], b["mask"], b["part"], b["anchor"] = trim(b["points"], b["mask"], b["part"], b["anchor"])
         b = {k: v.to(device) for k, v in b.items()}
         for g in opt.param_groups:

@@ -5,6 +5,7 @@ Ang Err (degrees, mean geodesic angle of the 24 local joint rotations); and the 
 (degrees between where the body faces and where it truly faces) with the share of person-frames
 more than 90 degrees off (`heading_flip`, %: front and back confused). Windows are normalised
 (sparkle.data), so a scene-frame error is an error in window coordinates: the offset is exact.
+View-aligned models get their windows view-aligned, as the pipeline feeds them.
 Joint and vertex errors here are of the final SMPL body (the rotations and shape posed by the body
 model, pelvis at the predicted pelvis), as a user of the SMPL output sees them; `sparkle_j_err_*`
 are the network's joints themselves.
@@ -62,7 +63,7 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
     sums: dict[str, float] = {}
     n = 0
     for s in range(0, len(idx), batch):
-        b = windows.batch(idx[s:s + batch])
+        b = windows.batch(idx[s:s + batch], align=model.cfg.view_align)
         pts, mask = trim(b["points"], b["mask"])
         out = model(pts, mask, ablate) if isinstance(model, Sparkle) else model(pts, mask)
         B, T = mask.shape[:2]
