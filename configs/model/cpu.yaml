@@ -1,5 +1,6 @@
 # The shipped model: small enough to train on a laptop CPU in an hour and to run 25 players in
-# real time. `sportcap train --config configs/model/cpu.yaml --out DIR`.
+# real time. `sportcap train --config configs/model/cpu.yaml --out DIR`. The shipped checkpoint is
+# this run resumed to 10,000 steps with `--set model.view_align=true` (README, Body capture).
 model:
   point_width: 128
   traj_width: 32
