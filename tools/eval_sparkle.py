@@ -2,7 +2,7 @@
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
         [--no-offset M.pt] [--no-sae M.pt] [--no-sss-init M.pt] [--max-distance 30] \
-        [--bands 5,10,20,30,45] [--train-check 400] [--also LABEL=M.pt ...]
+        [--bands 5,10,20,30,45] [--train-check 400] [--by-views] [--also LABEL=M.pt ...]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
@@ -13,6 +13,7 @@ configs/model/cpu.yaml --set model.pst_offset=false`, `model.sae_refine=false` o
 `model.swing_twist_init=false`, same cache and steps). "w/o SSS initialisation" exists only
 trained. Prints markdown tables: the rows, then Sparkle and the baseline by distance band and on
 the first --train-check training windows (unaugmented: whether a model underfits or overfits).
+`--by-views` adds rows by the number of sensors seeing the person (within --max-distance).
 `--also` adds any other model as a row of both tables (e.g. one trained with another input frame:
 view-aligned models get view-aligned windows, the others the stored ones).
 """
@@ -54,6 +55,7 @@ def main(argv=None) -> int:
     p.add_argument("--max-distance", type=float, default=30.0)
     p.add_argument("--bands", default="5,10,20,30,45", help="distance band edges in metres for the second table")
     p.add_argument("--train-check", type=int, default=400, help="training windows to score as well (0: none)")
+    p.add_argument("--by-views", action="store_true", help="second table: also by the number of views")
     p.add_argument("--also", action="append", default=[], metavar="LABEL=MODEL.pt", help="another model to score (repeatable)")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = p.parse_args(argv)
@@ -91,6 +93,10 @@ def main(argv=None) -> int:
               f"{r['sparkle_j_err_l']:.1f} / {r['sparkle_j_err_g']:.1f} |")
     subsets = [(f"held-out, {lo:g}-{hi:g} m", {k: v[(val["distance"] >= lo) & (val["distance"] < hi)] for k, v in val.items()})
                for lo, hi in zip(edges[:-1], edges[1:])]
+    if a.by_views:
+        near = val["distance"] <= a.max_distance
+        subsets += [(f"held-out, {v} view(s)", {k: x[near & (val["views"] == v)] for k, x in val.items()})
+                    for v in sorted(set(val["views"][near].tolist()))]
     if train is not None:
         subsets.append((f"training windows (first {a.train_check})", {k: v[:a.train_check] for k, v in train.items()}))
     print("\n| model | windows | n | J Err(L) mm | J Err(G) mm | Ang Err deg | network joints J Err(L) mm | heading err deg | heading > 90 deg % |")
