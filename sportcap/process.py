@@ -185,9 +185,8 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             result = _result(n, frame.observed_ns, det, tracks)
             if capture is not None:
                 times = np.concatenate([s.time_ns for s in frame.scans])[det.moving_index] if frame.scans else np.zeros(0, np.int64)
-                scan = np.repeat(np.arange(len(frame.scans)), [len(s.points) for s in frame.scans])[det.moving_index]
                 at = np.array([poses[s.sensor].translation[:2] for s in frame.scans]).reshape(-1, 2)
-                points = track_points(frame.observed_ns, times, det.moving_points, det.point_cluster, tracks, at[scan])
+                points = track_points(frame.observed_ns, times, det.moving_points, det.point_cluster, tracks, at[det.moving_scan])
                 done = capture.push(result, points)
             else:
                 done = [result]

@@ -130,13 +130,15 @@ _BOUNDS = {  # keys whose values must lie in [lo, hi]; the others may be any num
 class DetectorOutput:
     """detections; moving_points (M, 3) float32 venue frame: foreground after crop, ground and
     background; moving_index (M,) int64: their indices in the frame's scans concatenated in order
-    (for labels, intensity, times); point_cluster (M,) int32 detection index per moving point (-1: in none);
+    (for labels, intensity, times); moving_scan (M,) int64: which of the frame's scans each came
+    from (for its sensor); point_cluster (M,) int32 detection index per moving point (-1: in none);
     stats: counts per stage and ms per stage. detections.time_ns is each detection's mean point
     time (the sensors are not synchronised: a frame's points span about two sweep periods)."""
 
     detections: Detections
     moving_points: np.ndarray
     moving_index: np.ndarray
+    moving_scan: np.ndarray
     point_cluster: np.ndarray
     stats: dict
 
@@ -280,7 +282,7 @@ class Detector:
             "background": int((crop & ~ground & ~moving).sum()), "moving": len(mp), "clusters": found.clusters,
             "rejected": found.clusters - D, "detections": D, "ms": ms, "ms_total": float(sum(ms.values())),
         }
-        return DetectorOutput(found.detections, mp, index, found.point_cluster, stats)
+        return DetectorOutput(found.detections, mp, index, sensor[index], found.point_cluster, stats)
 
 
 def _lap(ms: dict | None, name: str, t: float) -> float:

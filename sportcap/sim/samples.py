@@ -1,7 +1,7 @@
 """Training samples for Sparkle, simulated on the fly and streamed to torch (no files).
 
-A sample is a window of T frames of one person seen by 1 to max_views LiDARs: the points on the person
-(and whatever occludes it or lies around it), where the sensor that saw each point stands,
+A sample is a window of T frames of one person seen by 1 to max_views LiDARs: the points on the
+person (and whatever occludes it or lies around it), where the sensor that saw each point stands,
 per-point body-part and anchor labels, and the person's joints, anchors and SMPL parameters.
 Each window draws a library clip (split by CMU trial), a body shape, a sensor preset, a distance
 of 5-60 m, a sensor height and 0-3 occluding players between the sensor and the person or in

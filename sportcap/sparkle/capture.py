@@ -82,8 +82,8 @@ def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray,
 class Capture:
     """Streams FrameResults through the model: `push` each frame (with `track_points`: rows of x, y,
     z and, which a view-aligned model needs, the sensor's x, y), write what it returns; `flush` at
-    the end returns the rest. Results come back in order, each with
-    `skeletons` and `bodies` set (NaN rows for tracks the network had no points of)."""
+    the end returns the rest. Results come back in order, each with `skeletons` and `bodies` set
+    (NaN rows for tracks the network had no points of)."""
 
     def __init__(self, model: torch.nn.Module, config: CaptureConfig):
         self.model, self.config = model, config

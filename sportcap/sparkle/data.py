@@ -23,7 +23,7 @@ from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, view_azimuth, yaw_matrix
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
 
 DATA_VERSION = "sportcap-windows-2"  # 2: the view azimuth
 KEYS_F16 = ("points",)
@@ -113,8 +113,7 @@ class Windows(torch.utils.data.Dataset):
             yaw = torch.from_numpy(rng.uniform(-np.pi, np.pi, B)).float()
         if yaw is not None:
             Rz = yaw_matrix(yaw)
-            rot = lambda x: torch.einsum("bij,b...j->b...i", Rz, x)  # noqa: E731
-            pts, J, A = rot(pts), rot(J), rot(A)
+            pts, J, A = turn(Rz, pts), turn(Rz, J), turn(Rz, A)
             T = go.shape[1]
             G = batch_rodrigues(go.reshape(-1, 3)).reshape(B, T, 3, 3)
             go = matrix_to_axis_angle((Rz[:, None] @ G).reshape(-1, 3, 3)).reshape(B, T, 3)

@@ -13,7 +13,7 @@ import torch
 
 from sportcap.body.lbs import matrix_to_axis_angle
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, view_azimuth, yaw_matrix
+from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, turn, view_azimuth, yaw_matrix
 
 NUM_POINTS = 256  # the paper's farthest-point-sampled input size
 
@@ -79,7 +79,7 @@ def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: b
         raise ValueError("this checkpoint is view-aligned: estimate needs each point's sensor position (sensor_xy)")
     pts, m, centre, view = prepare(points, mask, sensor_xy=sensor_xy if align else None)
     if align:
-        pts = torch.einsum("bij,btnj->btni", yaw_matrix(-view), pts)
+        pts = turn(yaw_matrix(-view), pts)
     out = model.perceive(pts, m)
     confidence = joint_confidence(out["part_logits"], m)
     if smooth is not None:
@@ -93,7 +93,7 @@ def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: b
     joints, anchors = out["joints"], out["anchors"]
     if align:  # back to the venue's axes: positions, and the root rotation (the others are local)
         back = yaw_matrix(view)
-        joints, anchors = (torch.einsum("bij,btkj->btki", back, x) for x in (joints, anchors))
+        joints, anchors = turn(back, joints), turn(back, anchors)
         R = torch.cat([back[:, None, None] @ R[:, :, :1], R[:, :, 1:]], 2)
     aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B, T, NUM_JOINTS * 3)
     betas = out["betas"]

@@ -83,6 +83,11 @@ def yaw_matrix(yaw: torch.Tensor) -> torch.Tensor:
     return R
 
 
+def turn(R: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """B x 3 x 3 rotations applied to B x ... x 3 vectors."""
+    return torch.einsum("bij,b...j->b...i", R, x)
+
+
 def trim(points: torch.Tensor, mask: torch.Tensor, *others: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """Drop padding columns no row uses (valid points come first in each row): the batch's N
     becomes its largest point count, which is most of the network's cost on sparse players."""
