@@ -137,7 +137,7 @@ def _train(args) -> int:
     if args.steps is not None:
         overrides.append(("train.steps", str(args.steps)))
     cfg = TrainConfig.load(args.config, tuple(overrides))
-    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device)
+    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device, init=args.init)
     return 0
 
 
@@ -282,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override one config value (dotted key, YAML value), e.g. --set model.swing_twist_init=false; repeatable")
     t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
     t.add_argument("--restart", action="store_true", help="ignore OUT/last.pt instead of resuming from it")
+    t.add_argument("--init", default=None, help="start from this checkpoint's weights and step count (fine-tuning; fresh optimiser)")
     t.set_defaults(func=_train)
 
     b = sub.add_parser("bench", help="benchmarks that print measured numbers").add_subparsers(dest="what", required=True)

@@ -80,3 +80,47 @@ def test_train_and_validation_never_share_a_trial():
     assert {t for c in clips if split_of(c.trial) == "val" for t in c.tags} >= {"walk", "run_jog"}
     ds = PersonWindows(SampleConfig(split="val"))
     assert all(split_of(c.trial) == "val" for c in ds.clips)
+
+
+RIG = (("basketball-2x-os1-64", "basketball"),)
+
+
+def test_rig_windows_are_seen_from_the_rigs_fixed_poses():
+    """Rig views: every point was seen by one of the rig's sensors from where it stands, inside
+    that sensor's fixed vertical field of view (a view pitched at the person would leave it),
+    and the window's distance is to the nearest sensor."""
+    from sportcap.sim.sensors import load_rig
+
+    rig = load_rig(RIG[0][0])
+    spec = rig[0].spec
+    lo, hi = np.radians(spec.elevations_deg.min()) - 1e-3, np.radians(spec.elevations_deg.max()) + 1e-3
+    ds = PersonWindows(SampleConfig(seed=4, window=3, sensors=("os1-64-1024",), rigs=RIG))
+    seen = 0
+    for s in _take(ds, 6):
+        m = s["mask"]
+        assert 1 <= int(s["views"]) <= len(rig)
+        pelvis = s["joints"][0, 0, :2].numpy()
+        assert abs(float(s["distance"]) - min(np.linalg.norm(x.position[:2] - pelvis) for x in rig)) < 0.5
+        for sensor in rig:
+            mine = m & (s["sensor_xy"] == torch.tensor(sensor.position[:2], dtype=torch.float32)).all(-1)
+            local = (s["points"][mine].double().numpy() - sensor.position) @ sensor.rotation  # sensor frame
+            el = np.arcsin(local[:, 2] / np.linalg.norm(local, axis=1))
+            assert ((el >= lo) & (el <= hi)).all()
+            seen += int(mine.sum())
+        assert seen == 0 or int(m.sum()) <= seen  # no point from anywhere else
+    assert seen > 0
+
+
+def test_rig_windows_need_the_rigs_presets_and_keep_random_windows_as_they_were():
+    import pytest
+
+    with pytest.raises(ValueError, match="basketball-2x-os1-64.*os1-64-1024"):
+        PersonWindows(SampleConfig(sensors=("vlp-16",), rigs=RIG))
+    # regression: adding rig views left the random windows as data version 2 has them (values from
+    # the code before rigs; points to 1 mm, the distance exactly as drawn)
+    before = [([51, 47], (8.4106, -8.5802, 0.9916), 1, 12.5101), ([85, 80], (7.4949, 3.2341, 0.7839), 3, 8.2174),
+              ([24, 25], (8.0889, 12.3998, 0.962), 1, 14.8919)]
+    for s, (n, mean, views, d) in zip(_take(PersonWindows(SampleConfig(seed=6, window=2)), 3), before):
+        m = s["mask"]
+        assert m.sum(1).tolist() == n and int(s["views"]) == views and abs(float(s["distance"]) - d) < 1e-4
+        assert np.allclose(s["points"][m].double().mean(0).numpy(), mean, atol=1e-3)

@@ -151,6 +151,45 @@ def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
     assert bad.returncode == 1 and "expected LABEL=MODEL.pt" in bad.stderr
 
 
+def test_init_fine_tunes_from_a_checkpoint_carrying_its_step_count(tmp_path):
+    a = train(_config(tmp_path, steps=2), tmp_path / "a", progress=False)
+    tuned = train(_config(tmp_path, steps=3), tmp_path / "t", data_dir=tmp_path / "a" / "data", progress=False, init=a)
+    obj, start = checkpoint.read(tuned), checkpoint.read(a)
+    assert obj["meta"]["steps"] == 3 and len(obj["meta"]["history"]) == len(start["meta"]["history"]) + 1
+    assert any(not torch.equal(obj["state_dict"][k], start["state_dict"][k]) for k in obj["state_dict"])
+    with pytest.raises(ValueError, match="already trained 2 steps"):
+        train(_config(tmp_path, steps=2), tmp_path / "u", data_dir=tmp_path / "a" / "data", progress=False, init=a)
+    direct = train(_config(tmp_path, kind="direct", steps=1), tmp_path / "d", data_dir=tmp_path / "a" / "data", progress=False)
+    with pytest.raises(checkpoint.CheckpointError, match="DirectRegression checkpoint cannot start a sparkle run"):
+        train(_config(tmp_path, steps=3), tmp_path / "v", data_dir=tmp_path / "a" / "data", progress=False, init=direct)
+
+
+def test_rig_windows_get_their_own_shards_and_are_scored_alone(tmp_path):
+    """data.rigs with rig_*_windows: train_rig_0 / val_rig_0 beside the random-view shards, both
+    trained and validated on; eval_sparkle --val picks one kind of held-out shard."""
+    import json
+    import subprocess
+    import sys
+
+    rig = (("data.sensors", "[os1-128-1024, os1-64-1024]"), ("data.rigs", "[{sensors: basketball-2x-os1-64, venue: basketball}]"),
+           ("data.rig_train_windows", "2"), ("data.rig_val_windows", "1"))
+    _config(tmp_path, steps=1)
+    cfg = TrainConfig.load(tmp_path / "sparkle_1.yaml", rig)
+    run = train(cfg, tmp_path / "r", progress=False)
+    assert sorted(p.name for p in (tmp_path / "r" / "data").iterdir()) == ["train_0.npz", "train_rig_0.npz", "val_0.npz", "val_rig_0.npz"]
+    assert data.read([tmp_path / "r" / "data" / "val_rig_0.npz"])["distance"].max() < 18  # the court's farthest spot is 17.9 m from its nearest sensor
+    rows = {}
+    for glob in ("val_0.npz", "val_rig_*.npz", "val_*.npz"):
+        r = subprocess.run([sys.executable, "tools/eval_sparkle.py", "--sparkle", str(run), "--data", str(tmp_path / "r" / "data"),
+                            "--val", glob, "--max-distance", "45", "--bands", "5,45", "--train-check", "0", "--json", str(tmp_path / "x.json")],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        rows[glob] = json.loads((tmp_path / "x.json").read_text())[0]["person_frames"]
+    assert rows["val_0.npz"] + rows["val_rig_*.npz"] == rows["val_*.npz"] and rows["val_rig_*.npz"] > 0
+    with pytest.raises(ConfigError, match="rigs"):
+        TrainConfig.load(tmp_path / "sparkle_1.yaml", (("data.rigs", "[{sensors: basketball-2x-os1-64}]"),))
+
+
 def test_baseline_trains_on_the_same_cache(tmp_path):
     cfg = _config(tmp_path, kind="direct", steps=2)
     model, meta = checkpoint.load(train(cfg, tmp_path / "d", progress=False))

@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     for key, setting in RETRAINED.items():
         p.add_argument("--" + key.replace("_", "-"), type=Path, default=None,
                        help=f"a model trained with --set {setting}")
-    p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder (val_*.npz are used)")
+    p.add_argument("--data", required=True, type=Path, help="the runs' window cache folder")
+    p.add_argument("--val", default="val_*.npz", help="its held-out shards to score (a glob: val_0.npz random views, val_rig_*.npz rig views)")
     p.add_argument("--max-distance", type=float, default=30.0)
     p.add_argument("--bands", default="5,10,20,30,45", help="distance band edges in metres for the second table")
     p.add_argument("--train-check", type=int, default=400, help="training windows to score as well (0: none)")
@@ -61,7 +62,7 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     try:
-        val = data.read(sorted(a.data.glob("val_*.npz")))
+        val = data.read(sorted(a.data.glob(a.val)))
         windows = data.Windows(val, augment=False)
         edges = [float(x) for x in a.bands.split(",")]
         train = data.read(sorted(a.data.glob("train_*.npz"))) if a.train_check else None

@@ -3,11 +3,16 @@
 A sample is a window of T frames of one person seen by 1 to max_views LiDARs: the points on the
 person (and whatever occludes it or lies around it), where the sensor that saw each point stands,
 per-point body-part and anchor labels, and the person's joints, anchors and SMPL parameters.
-Each window draws a library clip (split by CMU trial), a body shape, a sensor preset, a distance
-of 5-60 m, a sensor height and 0-3 occluding players between the sensor and the person or in
-contact with it, then casts only the rays aimed near the person (exactly, against the posed
-meshes and the ground), which is what makes a few hundred person-frames a second possible on a
-CPU.
+Each window draws a library clip (split by CMU trial), a body shape, 0-3 occluding players
+between a sensor and the person or in contact with it, and its views, then casts only the rays
+aimed near the person (exactly, against the posed meshes and the ground), which is what makes a
+few hundred person-frames a second possible on a CPU.
+
+The views come one of two ways. Random (the default): a sensor preset, a distance of 5-60 m and a
+height, plus up to max_views - 1 more sensors around the person, each pitched at the person.
+Rig (`rigs` set): a rig from configs/sensors with its fixed poses, the person anywhere on its
+venue's field and every sensor in range seeing it, so a player near a pole is cut by that pole's
+field of view and a player mid-field is seen from all sides, as in a recorded session.
 
 The pose is held for the whole sweep (10 Hz frames): within-sweep motion, which the session
 simulator models, matters little for a single-person crop and would cost a pose per column group.
@@ -25,8 +30,8 @@ from scipy.spatial.transform import Rotation
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.motion import library
 from sportcap.sim.raycast import Raycaster
-from sportcap.sim.sensors import presets, scan_pattern
-from sportcap.sim.venue import Venue
+from sportcap.sim.sensors import load_rig, presets, scan_pattern
+from sportcap.sim.venue import Venue, load_venue
 
 BACKGROUND = 24  # part label of points not on the person
 
@@ -51,6 +56,7 @@ class SampleConfig:
     sensors: tuple[str, ...] = ("os1-128-1024", "os1-128-2048", "os1-64-1024", "vlp-16", "livox-avia-like")
     max_occluders: int = 3
     max_views: int = 3  # sensors seeing the person (1 to this many, uniformly)
+    rigs: tuple[tuple[str, str], ...] = ()  # (rig, venue) names: rig views instead of random ones
     split: str = "train"
     seed: int = 0
     mirror: bool = True
@@ -93,6 +99,17 @@ class PersonWindows(torch.utils.data.IterableDataset):
         self.model = model or load_body_model()
         self.anchor_of_vertex = anchor_labels(self.model)
         self._patterns = {}
+        self.rigs = []  # per rig: a fixed view per sensor and the field's length and width
+        for rig, venue in config.rigs:
+            v = load_venue(venue)
+            views = []
+            for sensor in load_rig(rig):
+                if sensor.spec.model not in config.sensors:
+                    raise ValueError(f"rig {rig!r}: sensor preset {sensor.spec.model!r} is not in sensors {list(config.sensors)}")
+                d = sensor.venue_directions(scan_pattern(sensor.spec, 0))
+                d64 = d.astype(np.float64)
+                views.append(_View(sensor.spec, sensor.position, d, np.arctan2(d64[:, 1], d64[:, 0]), np.arcsin(np.clip(d64[:, 2], -1, 1))))
+            self.rigs.append((views, np.array([v.field_length_m, v.field_width_m])))
 
     def __iter__(self):
         info = torch.utils.data.get_worker_info()
@@ -125,19 +142,45 @@ class PersonWindows(torch.utils.data.IterableDataset):
             window = library.mirror(window)
         return window.pose().reshape(T, -1), window.transl.copy(), window
 
-    def _near_rays(self, pattern, az, el, origin, tilt, target) -> np.ndarray:
-        """Directions (R x 3) of the rays of a sensor at `origin` (pitched up by `tilt` radians)
-        aimed near a person standing at `target` (xy): a 1.2 m-radius cylinder, ground to 2.5 m."""
+    def _random_views(self, rng, spec, pattern, az, el, h: float, target: np.ndarray) -> list["_View"]:
+        """This sensor at the origin, and up to max_views - 1 more of the same kind around the person
+        (rigs surround the pitch; the pipeline merges every sensor's points), each pitched so that
+        the person sits inside its vertical field of view."""
+        cfg = self.cfg
+        origins = [np.array([0.0, 0.0, h])]
+        for _ in range(int(rng.integers(1, cfg.max_views + 1)) - 1):
+            dv = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
+            psi = rng.uniform(-np.pi, np.pi)
+            origins.append(np.array([target[0] + dv * np.cos(psi), target[1] + dv * np.sin(psi), rng.uniform(*cfg.sensor_height_m)]))
+        return [_View(spec, o, pattern.directions, az, el, np.arctan2(1.0 - o[2], np.linalg.norm(target - o[:2])) + rng.normal(0, np.radians(3)))
+                for o in origins]
+
+    def _rig_scene(self, rng) -> tuple[list["_View"], np.ndarray, float, str, np.ndarray]:
+        """A rig's views of a person anywhere on its field: the sensors in range, the person's xy,
+        the distance to the nearest sensor and its preset, and the xy of one of them (to put
+        occluders in front of)."""
+        views, field = self.rigs[rng.integers(len(self.rigs))]
+        target = rng.uniform(-0.5, 0.5, 2) * field
+        d = np.array([np.linalg.norm(v.origin[:2] - target) for v in views])
+        seen = [v for v, dv in zip(views, d) if dv < v.spec.max_range_m] or [views[int(d.argmin())]]
+        front = seen[rng.integers(len(seen))].origin[:2]
+        return seen, target, float(d.min()), views[int(d.argmin())].spec.model, front
+
+    def _near_rays(self, view: "_View", target: np.ndarray) -> np.ndarray:
+        """Directions (R x 3) of the rays of `view` aimed near a person standing at `target` (xy):
+        a 1.2 m-radius cylinder, ground to 2.5 m."""
+        origin = view.origin
         h = float(origin[2])
         rel = np.asarray(target, np.float64) - origin[:2]
         d, phi = max(float(np.linalg.norm(rel)), 0.5), float(np.arctan2(rel[1], rel[0]))
-        el = el + tilt
+        az = view.az
+        el = view.el if view.tilt is None else view.el + view.tilt
         near_d = max(d - 1.5, 0.5)
         half = np.arctan2(1.2, max(d - 1.2, 0.5))
         d_az = np.abs(np.angle(np.exp(1j * (az - phi))))
         el_lo, el_hi = np.arctan2(-h, near_d), np.arctan2(2.5 - h, near_d if h < 2.5 else d + 1.5)
         rays = np.flatnonzero((d_az <= half) & (el >= el_lo) & (el <= el_hi))
-        return _tilted(pattern.directions[rays], az[rays], tilt)
+        return view.directions[rays] if view.tilt is None else _tilted(view.directions[rays], az[rays], view.tilt)
 
     def _hits(self, caster, spec, origin, dirs, target, rng):
         """Cast one view: points kept (M x 3), whether each is on the person, its nearest vertex.
@@ -160,12 +203,16 @@ class PersonWindows(torch.utils.data.IterableDataset):
 
     def sample(self, rng, casters: list[Raycaster]) -> dict[str, torch.Tensor]:
         cfg, T = self.cfg, self.cfg.window
-        name = cfg.sensors[rng.integers(len(cfg.sensors))]
-        spec, pattern, az, el = self._pattern(name)
-        h = rng.uniform(*cfg.sensor_height_m)
-        d = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
-        phi = rng.uniform(-0.5, 0.5) if spec.pattern == "livox" else rng.uniform(-np.pi, np.pi)
-        target = np.array([d * np.cos(phi), d * np.sin(phi)])
+        if self.rigs:
+            views, target, d, name, front = self._rig_scene(rng)
+        else:
+            name = cfg.sensors[rng.integers(len(cfg.sensors))]
+            spec, pattern, az, el = self._pattern(name)
+            h = rng.uniform(*cfg.sensor_height_m)
+            d = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
+            phi = rng.uniform(-0.5, 0.5) if spec.pattern == "livox" else rng.uniform(-np.pi, np.pi)
+            target = np.array([d * np.cos(phi), d * np.sin(phi)])
+            front = np.zeros(2)  # the sensor
         # 1. the person and its occluders: motions moved so each starts at its place, random heading
         k = int(rng.integers(0, cfg.max_occluders + 1))
         caster = casters[k]
@@ -176,7 +223,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
                 place = target
             elif rng.random() < 0.5:  # in between
                 f = rng.uniform(0.3, 0.9)
-                place = target * f + rng.normal(0, 0.6, 2)
+                place = front + (target - front) * f + rng.normal(0, 0.6, 2)
             else:  # in contact
                 place = target + rng.normal(0, 0.5, 2) + 0.6 * _unit(rng.normal(size=2))
             yaw = rng.uniform(-np.pi, np.pi)
@@ -189,15 +236,9 @@ class PersonWindows(torch.utils.data.IterableDataset):
             betas = f32(np.repeat(np.stack([b[2] for b in bodies]), T, axis=0))
             out = self.model(f32(pose[:, :3]), f32(pose[:, 3:]), betas, f32(np.concatenate([b[1] for b in bodies])))
         verts = out.vertices.numpy().reshape(1 + k, T, -1, 3)
-        # 2. the views: this sensor at the origin, and up to max_views - 1 more of the same kind
-        # around the person (rigs surround the pitch; the pipeline merges every sensor's points).
-        # Each is pitched so the person sits inside its vertical field of view, as a rig would be.
-        origins = [np.array([0.0, 0.0, h])]
-        for _ in range(int(rng.integers(1, cfg.max_views + 1)) - 1):
-            dv = float(np.exp(rng.uniform(np.log(cfg.distance_m[0]), np.log(cfg.distance_m[1]))))
-            psi = rng.uniform(-np.pi, np.pi)
-            origins.append(np.array([target[0] + dv * np.cos(psi), target[1] + dv * np.sin(psi), rng.uniform(*cfg.sensor_height_m)]))
-        tilts = [np.arctan2(1.0 - o[2], np.linalg.norm(target - o[:2])) + rng.normal(0, np.radians(3)) for o in origins]
+        # 2. the views (random ones are drawn here, after the bodies, as data version 1 drew them)
+        if not self.rigs:
+            views = self._random_views(rng, spec, pattern, az, el, h, target)
         # the person moves (a run covers 3 m in a window): rays and crop follow its pelvis each frame
         track = out.joints.numpy().reshape(1 + k, T, 24, 3)[0, :, 0, :2].astype(np.float64)
         pts = np.zeros((T, cfg.max_points, 3), np.float32)
@@ -207,10 +248,9 @@ class PersonWindows(torch.utils.data.IterableDataset):
         sensor_xy = np.zeros((T, cfg.max_points, 2), np.float32)
         for t in range(T):
             caster.set_bodies(verts[:, t])
-            got = [self._hits(caster, spec, o, self._near_rays(pattern, az, el, o, tilt, track[t]), track[t], rng)
-                   for o, tilt in zip(origins, tilts)]
+            got = [self._hits(caster, v.spec, v.origin, self._near_rays(v, track[t]), track[t], rng) for v in views]
             p = np.concatenate([g[0] for g in got])
-            seen_from = np.concatenate([np.repeat(o[None, :2], len(g[0]), 0) for o, g in zip(origins, got)])
+            seen_from = np.concatenate([np.repeat(v.origin[None, :2], len(g[0]), 0) for v, g in zip(views, got)])
             body_hit = np.concatenate([g[1] for g in got])
             vert = np.concatenate([g[2] for g in got])
             keep = np.arange(len(p))
@@ -231,8 +271,22 @@ class PersonWindows(torch.utils.data.IterableDataset):
             "global_orient": f32(pose[:T, :3]), "body_pose": f32(pose[:T, 3:]),
             "betas": f32(bodies[0][2]), "transl": f32(bodies[0][1]),
             "distance": torch.tensor(d, dtype=torch.float32), "occluders": torch.tensor(k),
-            "sensor": torch.tensor(cfg.sensors.index(name)), "views": torch.tensor(len(origins)),
+            "sensor": torch.tensor(cfg.sensors.index(name)), "views": torch.tensor(len(views)),
         }
+
+
+@dataclass(frozen=True)
+class _View:
+    """One sensor seeing the window: its rays (N x 3, with azimuth and elevation, radians) from
+    `origin`, either pitched up by `tilt` about each ray's azimuth (a random view aimed at the
+    person) or, with tilt None, already in the venue frame (a rig's fixed pose)."""
+
+    spec: object
+    origin: np.ndarray
+    directions: np.ndarray
+    az: np.ndarray
+    el: np.ndarray
+    tilt: float | None = None
 
 
 def _tilted(dirs: np.ndarray, az: np.ndarray, tilt: float) -> np.ndarray:

@@ -130,11 +130,19 @@ class Windows(torch.utils.data.Dataset):
         }
 
 
-def sample_config(d: dict, split: str, seed: int) -> SampleConfig:
-    """SampleConfig from a config's `data` section (keys validated: an unknown key names itself)."""
-    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "extra"}
-    bad = sorted(set(d) - names - {"train_windows", "val_windows", "shards"})
+RIG_KEYS = ("rigs", "rig_train_windows", "rig_val_windows")
+COUNT_KEYS = ("train_windows", "val_windows", "shards")
+
+
+def sample_config(d: dict, split: str, seed: int, rig: bool = False) -> SampleConfig:
+    """SampleConfig from a config's `data` section (keys validated: an unknown key names itself);
+    with rig, the windows are seen by the section's `rigs` ({sensors, venue} each) instead."""
+    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "extra", "rigs"}
+    bad = sorted(set(d) - names - set(COUNT_KEYS) - set(RIG_KEYS))
     if bad:
-        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | {'train_windows', 'val_windows', 'shards'}))})")
+        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(COUNT_KEYS) | set(RIG_KEYS)))})")
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-    return replace(SampleConfig(**kw), split=split, seed=seed)
+    rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if rig else ()
+    if rig and not rigs:
+        raise ValueError("data: rig windows asked for but no rigs given")
+    return replace(SampleConfig(**kw), split=split, seed=seed, rigs=rigs)

@@ -5,6 +5,8 @@ rng([seed, step]), so a resumed run draws what an uninterrupted one would have. 
 rate follows a cosine over the configured steps; validation runs every `val_every` steps on the
 held-out trials' windows and at the end. Outputs in DIR: data/ (shards), last.pt (resumable),
 model.pt (weights, config and meta: what `sportcap process --checkpoint` loads), log.jsonl.
+A run can start from another checkpoint's weights (`init`, e.g. the shipped one, to fine-tune it
+on other data): its step count carries on, with a fresh optimiser.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
-from sportcap.sim.config import Choice, ConfigError, Number, Optional, display_path, load_yaml
+from sportcap.sim.config import Choice, ConfigError, ListOf, Number, Optional, display_path, load_yaml
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.baseline import losses as baseline_losses
@@ -43,6 +45,9 @@ SCHEMA = {
         "sensors": Optional([str], None), "max_occluders": Optional(Number(0, 3, integer=True), 3),
         "max_views": Optional(Number(1, 8, integer=True), 3), "mirror": Optional(bool, True),
         "train_windows": _INT, "val_windows": _INT, "shards": Optional(_INT, 1),
+        "rigs": Optional(ListOf({"sensors": str, "venue": str}, min_len=1), None),
+        "rig_train_windows": Optional(Number(0, 1e9, integer=True), 0),
+        "rig_val_windows": Optional(Number(0, 1e9, integer=True), 0),
     },
     "train": {
         "seed": Optional(Number(0, 2**31, integer=True), 0), "batch": Optional(_INT, 16), "lr": Optional(Number(1e-6, 1), 1e-3),
@@ -80,29 +85,31 @@ class TrainConfig:
         return DirectRegression(BaselineConfig.from_dict(self.model), body_data)
 
 
-def shard_seed(seed: int, split: str, i: int) -> int:
-    return 1000 * seed + (500 if split == "val" else 0) + i
+def shard_seed(seed: int, split: str, i: int, rig: bool = False) -> int:
+    return 1000 * seed + (500 if split == "val" else 0) + (200 if rig else 0) + i
 
 
 def _build_shard(job):
-    d, split, seed, windows, path = job
+    d, split, seed, windows, path, rig = job
     torch.set_num_threads(1)
-    data.build(data.sample_config(d, split, seed), windows, path)
+    data.build(data.sample_config(d, split, seed, rig), windows, path)
     return path
 
 
 def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path]]:
-    """The cache's shards in data_dir, simulating the missing ones (one process per shard)."""
+    """The cache's shards in data_dir, simulating the missing ones (one process per shard):
+    {split}_{i}.npz with random views, and {split}_rig_{i}.npz seen by the config's rigs."""
     d, seed = cfg.data, cfg.train["seed"]
     k = d.get("shards", 1)
     jobs, paths = [], {"train": [], "val": []}
-    for split, total in (("train", d["train_windows"]), ("val", d["val_windows"])):
-        n = k if split == "train" else 1
+    for split, total, rig in (("train", d["train_windows"], False), ("val", d["val_windows"], False),
+                              ("train", d.get("rig_train_windows", 0), True), ("val", d.get("rig_val_windows", 0), True)):
+        n = min(k if split == "train" else 1, total)
         for i in range(n):
-            p = data_dir / f"{split}_{i}.npz"
+            p = data_dir / f"{split}{'_rig' if rig else ''}_{i}.npz"
             paths[split].append(p)
             if not p.exists():
-                jobs.append((d, split, shard_seed(seed, split, i), math.ceil(total / n), p))
+                jobs.append((d, split, shard_seed(seed, split, i, rig), math.ceil(total / n), p, rig))
     if jobs:
         print(f"simulating {len(jobs)} data shard(s) into {data_dir} ...", flush=True)
         with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as ex:
@@ -126,7 +133,7 @@ def _git_commit() -> str:
 
 
 def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike | None = None, resume: bool = True,
-          device: str | None = None, progress: bool = True) -> Path:
+          device: str | None = None, progress: bool = True, init: str | os.PathLike | None = None) -> Path:
     """Train to OUT/model.pt; the window cache is data_dir (default OUT/data), shared between runs
     whose `data` sections agree (the baseline trains on Sparkle's cache)."""
     out = Path(out)
@@ -148,6 +155,18 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         opt.load_state_dict(obj["train_state"]["optimizer"])
         step, history = obj["train_state"]["step"], obj["train_state"]["history"]
         print(f"resumed {display_path(last)} at step {step}", flush=True)
+    elif init is not None:
+        obj = checkpoint.read(init, device)
+        if obj["kind"] != ("sparkle" if cfg.kind == "sparkle" else "DirectRegression"):
+            raise checkpoint.CheckpointError(f"{init}: a {obj['kind']} checkpoint cannot start a {cfg.kind} run")
+        try:
+            model.load_state_dict(obj["state_dict"])
+        except RuntimeError as e:
+            raise checkpoint.CheckpointError(f"{init}: weights do not fit {cfg.source} ({str(e).splitlines()[0][:200]})") from None
+        step, history = int(obj["meta"].get("steps", 0)), list(obj["meta"].get("history", []))
+        if step >= t["steps"]:
+            raise ValueError(f"{init}: already trained {step} steps; ask for more (--steps)")
+        print(f"starting from {display_path(init)} at step {step}", flush=True)
     n_params = parameter_count(model)
     print(f"{cfg.kind} model: {n_params:,} parameters; {len(tr)} train / {len(va)} val windows; {t['steps']} steps on {device}", flush=True)
     body = BodyModel(body_data)
