@@ -1,6 +1,8 @@
 # The shipped model: small enough to train on a laptop CPU in an hour and to run 25 players in
 # real time. `sportcap train --config configs/model/cpu.yaml --out DIR`. The shipped checkpoint is
-# this run resumed to 10,000 steps with `--set model.view_align=true` (README, Body capture).
+# this run without the rig windows (--set data.rig_train_windows=0 --set data.rig_val_windows=0),
+# resumed to 10,000 steps with `--set model.view_align=true`, then fine-tuned to 13,000 with them
+# (`--init`; README, Body capture).
 model:
   point_width: 128
   traj_width: 32
@@ -25,6 +27,13 @@ data:
   train_windows: 12000
   val_windows: 800
   shards: 2
+  # and windows seen by whole rigs (fixed poses, the person anywhere on the field), as sessions are
+  rigs:
+    - {sensors: football-4x-os1-128, venue: football}
+    - {sensors: football-8x-os1-128, venue: football}
+    - {sensors: basketball-2x-os1-64, venue: basketball}
+  rig_train_windows: 4000
+  rig_val_windows: 600
 train:
   seed: 0
   batch: 16
