@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.motion import library
 from sportcap.sim.raycast import Raycaster
-from sportcap.sim.sensors import load_rig, presets, scan_pattern
+from sportcap.sim.sensors import SensorSpec, load_rig, presets, scan_pattern
 from sportcap.sim.venue import Venue, load_venue
 
 BACKGROUND = 24  # part label of points not on the person
@@ -107,8 +107,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
                 if sensor.spec.model not in config.sensors:
                     raise ValueError(f"rig {rig!r}: sensor preset {sensor.spec.model!r} is not in sensors {list(config.sensors)}")
                 d = sensor.venue_directions(scan_pattern(sensor.spec, 0))
-                d64 = d.astype(np.float64)
-                views.append(_View(sensor.spec, sensor.position, d, np.arctan2(d64[:, 1], d64[:, 0]), np.arcsin(np.clip(d64[:, 2], -1, 1))))
+                views.append(_View(sensor.spec, sensor.position, d, *_azimuth_elevation(d)))
             self.rigs.append((views, np.array([v.field_length_m, v.field_width_m])))
 
     def __iter__(self):
@@ -126,8 +125,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
         if name not in self._patterns:
             spec = presets()[name]
             p = scan_pattern(spec, 0)
-            d = p.directions.astype(np.float64)
-            self._patterns[name] = (spec, p, np.arctan2(d[:, 1], d[:, 0]), np.arcsin(np.clip(d[:, 2], -1, 1)))
+            self._patterns[name] = (spec, p, *_azimuth_elevation(p.directions))
         return self._patterns[name]
 
     def _motion(self, rng, T: int):
@@ -162,9 +160,10 @@ class PersonWindows(torch.utils.data.IterableDataset):
         views, field = self.rigs[rng.integers(len(self.rigs))]
         target = rng.uniform(-0.5, 0.5, 2) * field
         d = np.array([np.linalg.norm(v.origin[:2] - target) for v in views])
-        seen = [v for v, dv in zip(views, d) if dv < v.spec.max_range_m] or [views[int(d.argmin())]]
+        nearest = views[int(d.argmin())]
+        seen = [v for v, dv in zip(views, d) if dv < v.spec.max_range_m] or [nearest]
         front = seen[rng.integers(len(seen))].origin[:2]
-        return seen, target, float(d.min()), views[int(d.argmin())].spec.model, front
+        return seen, target, float(d.min()), nearest.spec.model, front
 
     def _near_rays(self, view: "_View", target: np.ndarray) -> np.ndarray:
         """Directions (R x 3) of the rays of `view` aimed near a person standing at `target` (xy):
@@ -281,12 +280,18 @@ class _View:
     `origin`, either pitched up by `tilt` about each ray's azimuth (a random view aimed at the
     person) or, with tilt None, already in the venue frame (a rig's fixed pose)."""
 
-    spec: object
+    spec: SensorSpec
     origin: np.ndarray
     directions: np.ndarray
     az: np.ndarray
     el: np.ndarray
     tilt: float | None = None
+
+
+def _azimuth_elevation(dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Azimuth and elevation (N each, radians, float64) of N x 3 unit ray directions."""
+    d = dirs.astype(np.float64)
+    return np.arctan2(d[:, 1], d[:, 0]), np.arcsin(np.clip(d[:, 2], -1, 1))
 
 
 def _tilted(dirs: np.ndarray, az: np.ndarray, tilt: float) -> np.ndarray:
