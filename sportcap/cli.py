@@ -137,7 +137,11 @@ def _train(args) -> int:
     if args.steps is not None:
         overrides.append(("train.steps", str(args.steps)))
     cfg = TrainConfig.load(args.config, tuple(overrides))
-    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device, init=args.init)
+    if args.restart_schedule and not args.init:
+        print("sportcap train: --restart-schedule needs --init", file=sys.stderr)
+        return 2
+    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device, init=args.init,
+          restart_schedule=args.restart_schedule)
     return 0
 
 
@@ -283,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
     t.add_argument("--restart", action="store_true", help="ignore OUT/last.pt instead of resuming from it")
     t.add_argument("--init", default=None, help="start from this checkpoint's weights and step count (fine-tuning; fresh optimiser)")
+    t.add_argument("--restart-schedule", action="store_true",
+                   help="with --init: count steps from 0 (fresh warm-up and cosine over --steps), e.g. after the anchors changed")
     t.set_defaults(func=_train)
 
     b = sub.add_parser("bench", help="benchmarks that print measured numbers").add_subparsers(dest="what", required=True)

@@ -241,6 +241,26 @@ def test_table5_rows_trained_without_the_offset_or_the_sae_refinement(tmp_path):
         assert not torch.allclose(full(pts, mask)[same[0]], out[same[0]]), setting
 
 
+def test_weights_trained_on_other_anchors_are_refused_or_fine_tuned_onto_these(tmp_path, capsys):
+    # Regression: the asset's anchors were regenerated and the old checkpoint still loaded, carrying
+    # its own anchor buffers (so the pipeline predicted the old anchors against the new asset).
+    a = train(_config(tmp_path, steps=2), tmp_path / "a", progress=False)
+    obj = checkpoint.read(a)
+    obj["state_dict"]["rest_anchors"] = obj["state_dict"]["rest_anchors"].flip(0)  # another anchor order
+    other = tmp_path / "other.pt"
+    torch.save(obj, other)
+    with pytest.raises(checkpoint.CheckpointError, match=r"other.pt: trained with another body asset \(rest_anchors differ\)"):
+        checkpoint.load(other)
+    # relearning anchors wants a fresh schedule: 2 more steps from 0 (carried on, 2 would be refused)
+    tuned = train(_config(tmp_path, steps=2), tmp_path / "t", data_dir=tmp_path / "a" / "data", progress=False,
+                  init=other, restart_schedule=True)
+    assert "kept this asset's rest_anchors" in capsys.readouterr().out
+    model, meta = checkpoint.load(tuned)  # the fine-tuned weights carry this asset's anchors
+    assert torch.equal(model.rest_anchors, checkpoint.load(a)[0].rest_anchors)
+    assert meta["steps"] == 2 and len(meta["history"]) == 1
+    assert meta["init"]["steps"] == 2 and meta["init"]["restart_schedule"] is True
+
+
 def test_an_older_checkpoint_format_is_refused_by_name(tmp_path):
     # Format-1 weights were trained on uncentred frames: loading them would run, wrongly.
     old = tmp_path / "old.pt"

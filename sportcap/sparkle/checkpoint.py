@@ -1,8 +1,9 @@
 """Checkpoint files: the weights, the model config they fit, and where they came from.
 
 A checkpoint is one torch file of plain containers and tensors, read with weights_only=True (never
-unpickled as code). It names the body asset it was trained with, since the network's anchors and
-template come from it.
+unpickled as code). Its buffers (anchors, M_J2A, rest joints, template) are what the body asset gave
+when it was trained; weights are only loaded onto a model built from the same asset, since a network
+trained on other anchors would silently predict those.
 """
 
 from __future__ import annotations
@@ -65,11 +66,32 @@ def load(path: str | os.PathLike = DEFAULT_CHECKPOINT, device: str | torch.devic
         if obj["kind"] != DirectRegression.__name__:
             raise CheckpointError(f"{path}: unknown model kind {obj['kind']!r}")
         model = DirectRegression(BaselineConfig.from_dict(obj["config"]), body_data)
+    load_weights(model, obj["state_dict"], path)
+    return model.to(device).eval(), obj["meta"]
+
+
+def load_weights(model: torch.nn.Module, state: dict, path, adopt_asset: bool = False) -> list[str]:
+    """Load a state dict onto a model built from the current body asset.
+
+    Every buffer of our models is derived from the asset, so a buffer that differs from the built
+    model's means the weights were trained on another asset (another anchor set): refused, or with
+    adopt_asset (fine-tuning onto the new asset) the built model's buffers are kept. Returns the
+    names of the buffers that differed.
+    """
+    fixed = {k: b.detach().clone() for k, b in model.named_buffers()}
     try:
-        model.load_state_dict(obj["state_dict"])
+        model.load_state_dict(state)
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit the model config ({str(e).splitlines()[0][:200]})") from None
-    return model.to(device).eval(), obj["meta"]
+    # 1e-5: the asset's buffers are recomputed at build time, so they may differ by float32 rounding
+    differ = [k for k, b in fixed.items() if b.shape != state[k].shape or not torch.allclose(b, state[k].to(b), atol=1e-5)]
+    if differ and not adopt_asset:
+        raise CheckpointError(f"{path}: trained with another body asset ({', '.join(differ)} differ): "
+                              "retrain it, or fine-tune it onto this asset with sportcap train --init")
+    with torch.no_grad():
+        for k in differ:
+            model.get_buffer(k).copy_(fixed[k])
+    return differ
 
 
 def _plain(x):

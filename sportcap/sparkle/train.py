@@ -133,9 +133,15 @@ def _git_commit() -> str:
 
 
 def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike | None = None, resume: bool = True,
-          device: str | None = None, progress: bool = True, init: str | os.PathLike | None = None) -> Path:
+          device: str | None = None, progress: bool = True, init: str | os.PathLike | None = None,
+          restart_schedule: bool = False) -> Path:
     """Train to OUT/model.pt; the window cache is data_dir (default OUT/data), shared between runs
-    whose `data` sections agree (the baseline trains on Sparkle's cache)."""
+    whose `data` sections agree (the baseline trains on Sparkle's cache).
+
+    init: start from that checkpoint's weights and step count, carrying its cosine schedule on; with
+    restart_schedule the steps count from 0 (a fresh warm-up and cosine), for weights that must
+    relearn part of the task (another anchor set) rather than polish it.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t = cfg.train
@@ -147,11 +153,11 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     torch.manual_seed(t["seed"])
     model = cfg.build_model(body_data).to(device)
     opt = torch.optim.AdamW(model.parameters(), lr=t["lr"], weight_decay=1e-4)
-    step, history = 0, []
+    step, history, started_from = 0, [], None
     last = out / "last.pt"
     if resume and last.exists():
         obj = checkpoint.read(last, device)
-        model.load_state_dict(obj["state_dict"])
+        checkpoint.load_weights(model, obj["state_dict"], last)
         opt.load_state_dict(obj["train_state"]["optimizer"])
         step, history = obj["train_state"]["step"], obj["train_state"]["history"]
         print(f"resumed {display_path(last)} at step {step}", flush=True)
@@ -159,14 +165,17 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         obj = checkpoint.read(init, device)
         if obj["kind"] != ("sparkle" if cfg.kind == "sparkle" else "DirectRegression"):
             raise checkpoint.CheckpointError(f"{init}: a {obj['kind']} checkpoint cannot start a {cfg.kind} run")
-        try:
-            model.load_state_dict(obj["state_dict"])
-        except RuntimeError as e:
-            raise checkpoint.CheckpointError(f"{init}: weights do not fit {cfg.source} ({str(e).splitlines()[0][:200]})") from None
-        step, history = int(obj["meta"].get("steps", 0)), list(obj["meta"].get("history", []))
-        if step >= t["steps"]:
-            raise ValueError(f"{init}: already trained {step} steps; ask for more (--steps)")
-        print(f"starting from {display_path(init)} at step {step}", flush=True)
+        adopted = checkpoint.load_weights(model, obj["state_dict"], init, adopt_asset=True)
+        if adopted:
+            print(f"note: {display_path(init)} was trained with another body asset; fine-tuning onto this one "
+                  f"(kept this asset's {', '.join(adopted)})", flush=True)
+        started_from = {"checkpoint": display_path(init), "steps": int(obj["meta"].get("steps", 0)),
+                        "commit": obj["meta"].get("commit", ""), "restart_schedule": restart_schedule}
+        if not restart_schedule:
+            step, history = started_from["steps"], list(obj["meta"].get("history", []))
+            if step >= t["steps"]:
+                raise ValueError(f"{init}: already trained {step} steps; ask for more (--steps)")
+        print(f"starting from {display_path(init)} ({started_from['steps']} steps) at step {step}", flush=True)
     n_params = parameter_count(model)
     print(f"{cfg.kind} model: {n_params:,} parameters; {len(tr)} train / {len(va)} val windows; {t['steps']} steps on {device}", flush=True)
     body = BodyModel(body_data)
@@ -206,7 +215,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         "kind": cfg.kind, "config": cfg.source, "parameters": n_params, "steps": step, "window": cfg.data["window"],
         "data_version": data.DATA_VERSION, "data": cfg.data, "train": t, "val": final, "history": history,
         "device": device, "torch": str(torch.__version__), "commit": _git_commit(), "body_model": body_data.meta.get("name", ""),
-        "train_seconds_this_run": round(time.monotonic() - t0, 1),
+        "train_seconds_this_run": round(time.monotonic() - t0, 1), "init": started_from,
     }
     path = checkpoint.write(out / "model.pt", model.cpu(), meta)
     with atomic_path(out / "val.json") as tmp:
