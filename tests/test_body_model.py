@@ -121,3 +121,23 @@ def test_sparkle_structure_regenerates():
 
     r = subprocess.run([sys.executable, "tools/build_sparkle_structure.py", "--check"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_anchor_picks_are_made_on_signal_not_rounding(body64):
+    # Regression: with 64 principal directions the residual was spent after 22 of the 32 picks, the
+    # rest fell to rounding noise, and the asset did not regenerate on another CPU.
+    from sportcap.body.anchors import select_anchors
+
+    rng = np.random.default_rng(0)
+    d = body64.data
+    with torch.no_grad():
+        out = body64(torch.zeros(200, 3, dtype=torch.float64), torch.as_tensor(rng.normal(0, 0.3, (200, 69))),
+                     torch.as_tensor(rng.normal(0, 1, (200, 10))))
+    posed = (out.vertices - out.joints[:, :1]).numpy()
+    args = (d.v_template, d.j_regressor @ d.v_template, d.weights)
+    noise = 1 + 1e-9 * rng.standard_normal(posed.shape)  # far above float64 rounding, far below anything physical
+    picks = select_anchors(posed, *args)
+    assert picks.explained.min() > 1e-3
+    assert np.array_equal(select_anchors(posed * noise, *args).vertices, picks.vertices)
+    spent = select_anchors(posed, *args, n_components=64)
+    assert spent.explained[-8:].max() < 1e-20  # the old setting: picks made on nothing

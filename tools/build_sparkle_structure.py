@@ -51,7 +51,11 @@ def build(data: asset.BodyModelData, clips, n_select: int, n_fit: int, seed: int
     model = BodyModel(data).double()
     verts, _ = posed_samples(model, clips, n_select, seed)
     rest_j = data.j_regressor @ data.v_template
-    chosen = anchors.select_anchors(verts, data.v_template, rest_j, data.weights)
+    picks = anchors.select_anchors(verts, data.v_template, rest_j, data.weights)
+    if picks.explained.min() < 1e-6 or picks.margin.min() < 1e-6:  # another CPU could pick otherwise
+        raise SystemExit(f"anchor picks are not safe to regenerate: least explained {picks.explained.min():.2g}, "
+                         f"least margin {picks.margin.min():.2g} (both must be >= 1e-6)")
+    chosen = picks.vertices
     # M_J2A on fresh samples; its error measured on a held-out fifth
     verts, joints = posed_samples(model, clips, n_fit, seed + 1)
     A = verts[:, chosen]
@@ -66,6 +70,8 @@ def build(data: asset.BodyModelData, clips, n_select: int, n_fit: int, seed: int
         sparkle_poses=f"{len(clips)} library clips x2 (mirrored), seed {seed}",
         m_j2a_heldout_mean_mm=round(float(held.mean() * 1000), 2),
         anchor_min_rigidity=round(float(w.min()), 3),
+        anchor_min_explained=float(f"{picks.explained.min():.3g}"),
+        anchor_min_margin=float(f"{picks.margin.min():.3g}"),
     )
 
 
@@ -81,7 +87,7 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     data = asset.read(args.asset)
     new = build(data, library.read(args.library), args.select_samples, args.fit_samples, args.seed)
-    print({k: new.meta[k] for k in ("m_j2a_heldout_mean_mm", "anchor_min_rigidity")})
+    print({k: new.meta[k] for k in ("m_j2a_heldout_mean_mm", "anchor_min_rigidity", "anchor_min_explained", "anchor_min_margin")})
     print("anchors:", new.sparkle.anchor_vertices.tolist())
     if args.check:
         old = data.sparkle

@@ -1,15 +1,22 @@
 """Sparkle's surface structure: vertex labels, 32 anchors chosen from data, and M_J2A.
 
 Anchor selection (ours; the paper says only "PCA-based", after Ma et al. 2023): over many posed
-bodies, take the principal components of the root-relative vertex positions and pick vertices by a
-block-pivoted QR on them: each pick is the vertex whose three coordinates carry the most principal
-variation not yet explained by the anchors already picked. That is the vertex subset from which the
-whole mesh is best linearly predictable. Two constraints make the anchors useful to the swing-twist
-solver: every joint whose twist only anchors can fix gets at least one (leaf joints two), and an
-anchor must sit on a rigid part of its segment (skinning weight >= `rigid`), off the bone axis.
+bodies, take the leading principal directions of the root-relative vertex positions and pick
+vertices by a block-pivoted QR on them (Q-DEIM, Drmac & Gugercin 2016, three columns per vertex):
+each pick is the vertex whose three coordinates carry the most principal variation not yet
+explained by the anchors already picked. That is the vertex subset from which the whole mesh is
+best linearly predictable. There are exactly 3 x (anchors) directions, so every pick, the last
+included, is made on real signal: with fewer, the residual is spent before the last picks and they
+fall to rounding noise, which differs between CPUs (the asset would not regenerate elsewhere).
+
+Two constraints make the anchors useful to the swing-twist solver: every joint whose twist only
+anchors can fix gets at least one (leaf joints two), and an anchor must sit on a rigid part of its
+segment (skinning weight >= `rigid`), off the bone axis.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 
@@ -36,27 +43,45 @@ def anchor_quotas() -> np.ndarray:
     return np.array([0 if len(k) >= 2 else (1 if k else 2) for k in kids])
 
 
+class AnchorPicks(NamedTuple):
+    """The picks and how safely each was made (all n_anchors,).
+
+    explained: the share of the principal variation the pick removed (the directions sum to 1);
+        a pick made after the residual is spent explains ~1e-30 and is chosen on rounding noise.
+    margin: how far the pick's score beats the best other candidate, relative to it; far above
+        float64 rounding (1e-12) means no machine picks otherwise.
+    """
+
+    vertices: np.ndarray
+    explained: np.ndarray
+    margin: np.ndarray
+
+
 def select_anchors(
     posed: np.ndarray,
     rest_vertices: np.ndarray,
     rest_joints: np.ndarray,
     weights: np.ndarray,
     n_anchors: int = NUM_ANCHORS,
-    n_components: int = 64,
+    n_components: int | None = None,
     rigid: float = 0.97,
     min_axis_distance: float = 0.03,
     min_separation: float = 0.05,
-) -> np.ndarray:
+) -> AnchorPicks:
     """Pick anchor vertices.
 
     Args:
-        posed: N x V x 3 posed bodies, root-relative (many poses and shapes).
+        posed: N x V x 3 posed bodies, root-relative (many poses and shapes), N >= 3 x n_anchors.
         rest_vertices: V x 3 and rest_joints: 24 x 3 of the mean body (for bone-axis distances).
         weights: V x 24 skinning weights.
+        n_components: principal directions kept (default 3 x n_anchors).
     Returns:
-        n_anchors vertex indices, in the order picked.
+        AnchorPicks: n_anchors vertex indices in the order picked, with each pick's diagnostics.
     """
     N, V, _ = posed.shape
+    n_components = n_components or 3 * n_anchors
+    if N < n_components:
+        raise ValueError(f"select_anchors: {N} posed bodies cannot give {n_components} principal directions")
     labels = vertex_joint_labels(weights)
     # 1. principal directions of the posed-vertex cloud: components x (V*3)
     X = posed.reshape(N, -1) - posed.reshape(N, -1).mean(0)
@@ -83,6 +108,8 @@ def select_anchors(
             cut = np.sort(w_own[own & (axis_dist >= min_axis_distance)])[-8 * quota[j]:][0]
             eligible |= own & (axis_dist >= min_axis_distance) & (w_own >= cut)
     chosen: list[int] = []
+    margins: list[float] = []
+    explained: list[float] = []
     need = quota.copy()
     # 3. block-pivoted QR: greedy, quotas first, then free picks
     for _ in range(n_anchors):
@@ -92,13 +119,18 @@ def select_anchors(
             ok &= need[labels] > 0
         for c in chosen:
             ok &= np.linalg.norm(rest_vertices - rest_vertices[c], axis=1) >= min_separation
-        v = int(np.argmax(np.where(ok, score, -1.0)))
+        masked = np.where(ok, score, -1.0)
+        v = int(np.argmax(masked))
+        masked[v] = -1.0
+        margins.append(float((score[v] - masked.max()) / score[v]))
         chosen.append(v)
         need[labels[v]] = max(0, need[labels[v]] - 1)
         Q, _ = np.linalg.qr(residual[:, v, :])  # components x 3, orthonormal
         flat = residual.reshape(len(Q), -1)
-        flat -= Q @ (Q.T @ flat)
-    return np.array(chosen, dtype=np.int64)
+        proj = Q.T @ flat
+        explained.append(float((proj**2).sum() / len(top)))
+        flat -= Q @ proj
+    return AnchorPicks(np.array(chosen, dtype=np.int64), np.array(explained), np.array(margins))
 
 
 def fit_m_j2a(joints: np.ndarray, anchors: np.ndarray, ridge: float = 1e-6) -> np.ndarray:

@@ -25,7 +25,7 @@ from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
 
-DATA_VERSION = "sportcap-windows-2"  # 2: the view azimuth
+DATA_VERSION = "sportcap-windows-3"  # 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions)
 KEYS_F16 = ("points",)
 KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")
 VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact in the pipeline, so only a little
