@@ -116,6 +116,7 @@ def test_train_writes_a_loadable_checkpoint_resumes_and_is_deterministic(tmp_pat
     a = train(cfg, tmp_path / "a", progress=False)
     model, meta = checkpoint.load(a)
     assert meta["window"] == 3 and meta["steps"] == 2 and np.isfinite(meta["val"]["j_err_l"])
+    assert meta["body_model"].startswith("anny==")  # regression: was always "" (the asset has no "name")
     # the same config and seed from scratch: the same weights; resuming to 3 steps = 3 steps straight
     b = train(cfg, tmp_path / "b", data_dir=tmp_path / "a" / "data", progress=False)
     sa, sb = checkpoint.read(a)["state_dict"], checkpoint.read(b)["state_dict"]

@@ -214,7 +214,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     meta = {
         "kind": cfg.kind, "config": cfg.source, "parameters": n_params, "steps": step, "window": cfg.data["window"],
         "data_version": data.DATA_VERSION, "data": cfg.data, "train": t, "val": final, "history": history,
-        "device": device, "torch": str(torch.__version__), "commit": _git_commit(), "body_model": body_data.meta.get("name", ""),
+        "device": device, "torch": str(torch.__version__), "commit": _git_commit(), "body_model": body_data.meta.get("source", ""),
         "train_seconds_this_run": round(time.monotonic() - t0, 1), "init": started_from,
     }
     path = checkpoint.write(out / "model.pt", model.cpu(), meta)
