@@ -84,7 +84,7 @@ def load_weights(model: torch.nn.Module, state: dict, path, adopt_asset: bool = 
     except RuntimeError as e:
         raise CheckpointError(f"{path}: weights do not fit the model config ({str(e).splitlines()[0][:200]})") from None
     # 1e-5: the asset's buffers are recomputed at build time, so they may differ by float32 rounding
-    differ = [k for k, b in fixed.items() if b.shape != state[k].shape or not torch.allclose(b, state[k].to(b), atol=1e-5)]
+    differ = [k for k, b in fixed.items() if not torch.allclose(b, state[k].to(b), atol=1e-5)]  # shapes: load_state_dict checked them
     if differ and not adopt_asset:
         raise CheckpointError(f"{path}: trained with another body asset ({', '.join(differ)} differ): "
                               "retrain it, or fine-tune it onto this asset with sportcap train --init")
