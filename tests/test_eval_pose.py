@@ -69,7 +69,7 @@ def test_exact_predictions_score_zero(truth, tmp_path, capsys):
     assert s["matches"] == {"12": 1, "7": 2, "9": 3} and s["player_frames"] == 3 * (T - 2)
     for m in ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "skeleton_j_err_l", "skeleton_j_err_g"):
         assert s["all"][m] < 0.5, (m, s["all"])
-    assert s["all"]["ang_err"] < 0.1
+    assert s["all"]["ang_err"] < 0.1 and s["all"]["heading_err"] < 0.1 and s["all"]["heading_flip"] == 0
     assert sum(r["n"] for r in s["by_distance"].values()) == s["player_frames"]
     assert sum(r["n"] for r in s["by_clear_views"].values()) == s["player_frames"]
     assert "J Err(L)" in (tmp_path / "r.md").read_text()
@@ -100,6 +100,25 @@ def test_the_skeleton_and_the_smpl_body_are_scored_apart(truth, tmp_path, capsys
     a = json.loads(out)["all"]
     assert a["j_err_g"] < 0.5 and a["j_err_l"] < 0.5 and a["v_err_l"] < 0.5
     assert abs(a["skeleton_j_err_g"] - 10) < 0.5 and abs(a["skeleton_j_err_l"] - 10) < 0.5  # 240 mm / 24 joints
+
+
+def test_a_body_turned_about_the_vertical_scores_its_heading(truth, tmp_path, capsys):
+    from scipy.spatial.transform import Rotation
+
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    go = arrays["global_orient"]  # tracks 7, 9, 12 = players 2, 3, 1
+    for k, yaw in ((0, 180.0), (1, 60.0)):  # player 2 faces backwards, player 3 60 deg off; player 1 exact
+        go[k] = (Rotation.from_euler("z", yaw, degrees=True) * Rotation.from_rotvec(go[k])).as_rotvec()
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
+    assert code == 0, err
+    a = json.loads(out)["all"]
+    assert abs(a["heading_err"] - 80.0) < 0.5  # (180 + 60 + 0) / 3
+    assert abs(a["heading_flip"] - 100 / 3) < 0.1  # only the backwards one is flipped
 
 
 def test_a_tracks_table_beside_the_bodies_breaks_down_by_points(truth, tmp_path, capsys):

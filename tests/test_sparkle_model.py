@@ -70,7 +70,7 @@ def test_centre_frames_removes_each_frames_ground_position():
 def test_heading_error_is_the_ground_plane_angle_between_facings():
     from scipy.spatial.transform import Rotation
 
-    from sportcap.sparkle.validate import heading_error_deg
+    from sportcap.body.lbs import heading_error_deg
 
     stand = Rotation.from_euler("x", 90, degrees=True)  # SMPL's y up -> the scene's z up, facing -y
     R = lambda yaw, tilt=0.0: torch.as_tensor(  # noqa: E731

@@ -17,6 +17,12 @@ data:
   train_windows: 12000
   val_windows: 800
   shards: 2
+  rigs:
+    - {sensors: football-4x-os1-128, venue: football}
+    - {sensors: football-8x-os1-128, venue: football}
+    - {sensors: basketball-2x-os1-64, venue: basketball}
+  rig_train_windows: 4000
+  rig_val_windows: 600
 train:
   seed: 0
   batch: 16

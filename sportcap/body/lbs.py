@@ -47,6 +47,14 @@ def rotation_angle_deg(aa_a: torch.Tensor, aa_b: torch.Tensor) -> torch.Tensor:
     return torch.rad2deg(torch.arccos(cos))
 
 
+def heading_error_deg(R: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
+    """... x 3 x 3 root rotations (body frame to scene, z up) -> ... degrees in [0, 180] between the
+    directions the bodies face (their z axes) on the ground plane: which way a player looks."""
+    f, g = R[..., :2, 2], R_gt[..., :2, 2]
+    cross = f[..., 0] * g[..., 1] - f[..., 1] * g[..., 0]
+    return torch.rad2deg(torch.atan2(cross, (f * g).sum(-1)).abs())
+
+
 def matrix_to_axis_angle(R: torch.Tensor) -> torch.Tensor:
     """Rotation matrices to axis-angle, stable at 0 and pi (through a unit quaternion).
 

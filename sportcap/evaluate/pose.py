@@ -18,7 +18,9 @@ Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
 - V Err(G) / V Err(L): the same over the mesh vertices;
 - skeleton J Err(G) / (L): the same for `bodies.npz`'s `joints` (the network's skeleton after the
   temporal step), which the SMPL body is solved from;
-- Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included).
+- Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included);
+- heading: the ground-plane angle between where the body faces and where the player faces, and
+  the share of player-frames more than 90 degrees off (% facing flipped: front and back confused).
 
 Breakdowns: the player's distance to the nearest sensor (pelvis to sensor origin) and occlusion.
 Occlusion, from the ground truth only: a sensor's view of a player is blocked when another
@@ -43,7 +45,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
 from sportcap.atomic import atomic_path, check_shapes, read_npz
-from sportcap.body.lbs import rotation_angle_deg
+from sportcap.body.lbs import batch_rodrigues, heading_error_deg, rotation_angle_deg
 from sportcap.body.model import load_body_model
 from sportcap.export.bodies import BodiesFormatError, read_bodies
 from sportcap.export.tables import read_tracks_csv
@@ -52,8 +54,9 @@ DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
 POINT_BINS = (0, 10, 25, 50, 100, 200, np.inf)
 HEADLINE_M = 30.0
 OCCLUDER_RADIUS_M = 0.4
-METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "skeleton_j_err_l", "skeleton_j_err_g")
+METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "heading_err", "heading_flip", "skeleton_j_err_l", "skeleton_j_err_g")
 _NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg",
+          "heading_err": "heading err deg", "heading_flip": "facing flipped %",
           "skeleton_j_err_l": "skeleton J Err(L) mm", "skeleton_j_err_g": "skeleton J Err(G) mm"}
 _GT_KEYS = ("betas", "global_orient", "body_pose", "transl", "timestamps_ns")
 _CHUNK = 256  # bodies posed at a time
@@ -236,6 +239,7 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
             g = body(f(g_aa[s, :3]), f(g_aa[s, 3:]), f(gt["betas"][p[s]]), f(g_transl[s]))
             q = body(f(p_aa[s, :3]), f(p_aa[s, 3:]), f(pred["betas"][k[s]]), f(pred["transl"][k[s], t[s]]))
             ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
+            heading = heading_error_deg(batch_rodrigues(torch.as_tensor(p_aa[s, :3])), batch_rodrigues(torch.as_tensor(g_aa[s, :3])))
         gj, qj = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
         sj = pred["joints"][k[s], t[s]].astype(np.float64)
         gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
@@ -246,6 +250,8 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
         out["v_err_g"].append(mm(pv - gv))
         out["v_err_l"].append(mm((pv - qj[:, :1]) - (gv - gj[:, :1])))
         out["ang_err"].append(ang.numpy())
+        out["heading_err"].append(heading.numpy())
+        out["heading_flip"].append(100.0 * (heading.numpy() > 90))
     return {m: np.concatenate(v) for m, v in out.items()}
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sportcap.body.lbs import matrix_to_axis_angle, rotation_angle_deg
+from sportcap.body.lbs import heading_error_deg, matrix_to_axis_angle, rotation_angle_deg
 from sportcap.body.model import BodyModel
 from sportcap.sparkle.data import Windows
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle, rotation_targets
@@ -30,14 +30,6 @@ def _posed(body: BodyModel, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.
     out = body(aa[:, :3], aa[:, 3:], betas.repeat_interleave(T, 0))
     shift = pelvis.reshape(B * T, 1, 3) - out.joints[:, :1]
     return (out.joints + shift).reshape(B, T, NUM_JOINTS, 3), (out.vertices + shift).reshape(B, T, -1, 3)
-
-
-def heading_error_deg(R: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
-    """... x 3 x 3 root rotations (body frame to scene, z up) -> ... degrees in [0, 180] between the
-    directions the bodies face (their z axes) on the ground plane: which way a player looks."""
-    f, g = R[..., :2, 2], R_gt[..., :2, 2]
-    cross = f[..., 0] * g[..., 1] - f[..., 1] * g[..., 0]
-    return torch.rad2deg(torch.atan2(cross, (f * g).sum(-1)).abs())
 
 
 def _errors(j, jg, v, vg) -> dict[str, torch.Tensor]:
