@@ -104,6 +104,47 @@ def test_read_refuses_a_foreign_shard(tmp_path):
         data.read([p])
 
 
+def test_a_cache_serves_only_runs_whose_data_section_built_it(tmp_path):
+    """Regression: a run whose data section differed from its --data cache trained silently on the
+    cache's windows. Now each shard records its settings; train.seed (the batches') may differ,
+    data.seed (the simulation's) and any data key may not; a shard from before the record is refused."""
+    from sportcap.sparkle.train import ensure_data
+
+    cache = tmp_path / "cache"
+    first = ensure_data(_config(tmp_path), cache)
+    stamp = {p: p.stat().st_mtime_ns for p in cache.iterdir()}
+    other_seed = TrainConfig.load(tmp_path / "sparkle_3.yaml", (("train.seed", "9"),))
+    assert ensure_data(other_seed, cache) == first and stamp == {p: p.stat().st_mtime_ns for p in cache.iterdir()}
+    for key, value, named in (("data.distance_m", "[6.0, 20.0]", "distance_m"), ("data.seed", "1", "seed"),
+                              ("data.train_windows", "6", "windows")):
+        with pytest.raises(data.DataError, match=f"train_0.npz: simulated with {named}=.*this run asks for {named}="):
+            ensure_data(TrainConfig.load(tmp_path / "sparkle_3.yaml", ((key, value),)), cache)
+    old = dict(np.load(cache / "val_0.npz"))
+    old["version"] = np.array("sportcap-windows-3")
+    del old["recipe"]
+    np.savez(cache / "val_0.npz", **old)
+    with pytest.raises(data.DataError, match="val_0.npz: not a sportcap-windows-4 shard .version sportcap-windows-3."):
+        ensure_data(_config(tmp_path), cache)
+
+
+def test_a_config_takes_its_base_sections_and_replaces_those_it_names(tmp_path):
+    direct, cpu = TrainConfig.load("configs/model/direct.yaml"), TrainConfig.load("configs/model/cpu.yaml")
+    assert direct.kind == "direct" and direct.data == cpu.data and direct.train == cpu.train
+    assert direct.model == {"point_width": 256, "gru_width": 192, "head_widths": [256, 128]}  # cpu's model keys dropped
+    _config(tmp_path, steps=2)
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "child.yaml").write_text("base: ../sparkle_2.yaml\ntrain: {steps: 7}\n")
+    child = TrainConfig.load(tmp_path / "sub" / "child.yaml")
+    assert child.train["steps"] == 7 and child.train["seed"] == 0 and child.data["window"] == 3
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ConfigError, match="b.yaml: base: a.yaml includes itself"):
+        TrainConfig.load(tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("base: missing.yaml\n")
+    with pytest.raises(ConfigError, match="missing.yaml: cannot read"):
+        TrainConfig.load(tmp_path / "c.yaml")
+
+
 def test_config_errors_name_the_key(tmp_path):
     p = tmp_path / "bad.yaml"
     p.write_text(TINY.format(kind="sparkle", model="{point_widht: 16}", steps=2))

@@ -10,6 +10,9 @@ A schema is plain Python data:
   `Optional(spec, default)`; unknown keys are errors (with a difflib suggestion);
 - `Variant(key, {value: mapping schema})`: a mapping whose schema is picked by one of its keys.
 
+A file may start from another: `base: other.yaml` (relative to the file) takes that file's top-level
+sections, and the sections this file names replace them whole.
+
 Every error is a `ConfigError` whose message is one line naming the file, the dotted key path and
 the problem, e.g. `configs/sensors/x.yaml: sensors[2].pose.yaw_deg: expected a number, got 'abc'`.
 """
@@ -103,9 +106,8 @@ def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
     )
 
 
-def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, str], ...] = ()) -> dict:
-    """Read the YAML file at `path` and return it checked against `schema`, defaults filled in;
-    `overrides` are (dotted key, YAML text) pairs set in the file's mapping before the check."""
+def _read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
+    """The YAML at path as Python data, with its `base:` file's sections under its own."""
     source = display_path(path)
     try:
         text = Path(path).read_text()
@@ -118,6 +120,26 @@ def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, 
         where = f"line {mark.line + 1}: " if mark is not None else ""
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise ConfigError(f"{source}: invalid YAML: {where}{problem}") from None
+    if not isinstance(data, dict) or "base" not in data:
+        return data
+    base = data.pop("base")
+    if not isinstance(base, str):
+        raise ConfigError(f"{source}: base: expected a file name, got {base!r}")
+    base_path = (Path(path).parent / base).resolve()
+    if base_path in chain or base_path == Path(path).resolve():
+        raise ConfigError(f"{source}: base: {base} includes itself")
+    inherited = _read_mapping(base_path, (*chain, Path(path).resolve()))
+    if not isinstance(inherited, dict):
+        raise ConfigError(f"{source}: base: {base} is not a mapping")
+    return {**inherited, **data}
+
+
+def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, str], ...] = ()) -> dict:
+    """Read the YAML file at `path` (and its `base:`) and return it checked against `schema`,
+    defaults filled in; `overrides` are (dotted key, YAML text) pairs set in the file's mapping
+    before the check."""
+    source = display_path(path)
+    data = _read_mapping(path)
     for key, text in overrides:
         node = data
         *parents, leaf = key.split(".")

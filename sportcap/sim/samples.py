@@ -21,7 +21,7 @@ simulator models, matters little for a single-person crop and would cost a pose 
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -60,7 +60,6 @@ class SampleConfig:
     split: str = "train"
     seed: int = 0
     mirror: bool = True
-    extra: dict = field(default_factory=dict)
 
 
 def ground_venue(size: float = 200.0) -> Venue:

@@ -11,6 +11,7 @@ puts the seeing sensors on the +x side, jittered a little.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from dataclasses import replace
@@ -25,7 +26,9 @@ from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
 
-DATA_VERSION = "sportcap-windows-3"  # 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions)
+# 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions); 4: each shard records the
+# settings it was simulated from (the windows as in 3)
+DATA_VERSION = "sportcap-windows-4"
 KEYS_F16 = ("points",)
 KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")
 VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact in the pipeline, so only a little
@@ -63,11 +66,37 @@ def build(cfg: SampleConfig, windows: int, path: str | os.PathLike, progress: bo
             print(f"  {path}: {i + 1}/{windows} windows, {rate:.1f}/s, {(windows - i - 1) / rate / 60:.1f} min left", flush=True)
     arrays = {k: np.stack(v) for k, v in cols.items()}
     arrays["version"] = np.array(DATA_VERSION)
+    arrays["recipe"] = np.array(json.dumps(recipe(cfg, windows), sort_keys=True))
     arrays["split"] = np.array(cfg.split)
     arrays["seed"] = np.array(cfg.seed)
     with atomic_path(path) as tmp:
         np.savez(tmp, **arrays)
     return Path(path)
+
+
+def recipe(cfg: SampleConfig, windows: int) -> dict:
+    """What a shard is simulated from, as JSON values: every SampleConfig field and the window count."""
+    return json.loads(json.dumps({**{k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}, "windows": windows}))
+
+
+def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
+    """Raise DataError naming the shard at path and the first setting it was simulated with other
+    than `cfg` and `windows` ask: a cache is shared between runs only when their data agrees."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            version = str(z["version"]) if "version" in z.files else "none"
+            stored = json.loads(str(z["recipe"])) if "recipe" in z.files else None
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise DataError(f"{path}: not a readable window shard ({e})") from None
+    if version != DATA_VERSION or stored is None:
+        raise DataError(f"{path}: not a {DATA_VERSION} shard (version {version}); delete it to simulate it again")
+    want = recipe(cfg, windows)
+    for k in sorted(set(want) | set(stored)):
+        if stored.get(k) != want.get(k):
+            raise DataError(f"{path}: simulated with {k}={stored.get(k)}, this run asks for {k}={want.get(k)}; "
+                            "give the run its own --data directory")
 
 
 def read(paths: list[str | os.PathLike]) -> dict[str, np.ndarray]:
@@ -131,16 +160,16 @@ class Windows(torch.utils.data.Dataset):
 
 
 RIG_KEYS = ("rigs", "rig_train_windows", "rig_val_windows")
-COUNT_KEYS = ("train_windows", "val_windows", "shards")
+CACHE_KEYS = ("train_windows", "val_windows", "shards", "seed")  # how much to simulate and from which seed
 
 
 def sample_config(d: dict, split: str, seed: int, rig: bool = False) -> SampleConfig:
     """SampleConfig from a config's `data` section (keys validated: an unknown key names itself);
     with rig, the windows are seen by the section's `rigs` ({sensors, venue} each) instead."""
-    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "extra", "rigs"}
-    bad = sorted(set(d) - names - set(COUNT_KEYS) - set(RIG_KEYS))
+    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "rigs"}
+    bad = sorted(set(d) - names - set(CACHE_KEYS) - set(RIG_KEYS))
     if bad:
-        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(COUNT_KEYS) | set(RIG_KEYS)))})")
+        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(CACHE_KEYS) | set(RIG_KEYS)))})")
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
     rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if rig else ()
     if rig and not rigs:

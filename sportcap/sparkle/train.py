@@ -48,6 +48,7 @@ SCHEMA = {
         "rigs": Optional(ListOf({"sensors": str, "venue": str}, min_len=1), None),
         "rig_train_windows": Optional(Number(0, 1e9, integer=True), 0),
         "rig_val_windows": Optional(Number(0, 1e9, integer=True), 0),
+        "seed": Optional(Number(0, 2**31, integer=True), 0),  # the simulation's; train.seed the batches'
     },
     "train": {
         "seed": Optional(Number(0, 2**31, integer=True), 0), "batch": Optional(_INT, 16), "lr": Optional(Number(1e-6, 1), 1e-3),
@@ -90,16 +91,17 @@ def shard_seed(seed: int, split: str, i: int, rig: bool = False) -> int:
 
 
 def _build_shard(job):
-    d, split, seed, windows, path, rig = job
+    sample_cfg, windows, path = job
     torch.set_num_threads(1)
-    data.build(data.sample_config(d, split, seed, rig), windows, path)
+    data.build(sample_cfg, windows, path)
     return path
 
 
 def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path]]:
     """The cache's shards in data_dir, simulating the missing ones (one process per shard):
-    {split}_{i}.npz with random views, and {split}_rig_{i}.npz seen by the config's rigs."""
-    d, seed = cfg.data, cfg.train["seed"]
+    {split}_{i}.npz with random views, and {split}_rig_{i}.npz seen by the config's rigs. A shard
+    already there must have been simulated from this config's data section (else DataError)."""
+    d, seed = cfg.data, cfg.data.get("seed", 0)
     k = d.get("shards", 1)
     jobs, paths = [], {"train": [], "val": []}
     for split, total, rig in (("train", d["train_windows"], False), ("val", d["val_windows"], False),
@@ -108,8 +110,11 @@ def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path
         for i in range(n):
             p = data_dir / f"{split}{'_rig' if rig else ''}_{i}.npz"
             paths[split].append(p)
-            if not p.exists():
-                jobs.append((d, split, shard_seed(seed, split, i, rig), math.ceil(total / n), p, rig))
+            sample_cfg, windows = data.sample_config(d, split, shard_seed(seed, split, i, rig), rig), math.ceil(total / n)
+            if p.exists():
+                data.check(p, sample_cfg, windows)
+            else:
+                jobs.append((sample_cfg, windows, p))
     if jobs:
         print(f"simulating {len(jobs)} data shard(s) into {data_dir} ...", flush=True)
         with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as ex:
