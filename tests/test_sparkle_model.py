@@ -4,7 +4,8 @@ import torch
 
 from sportcap.body.model import load_body_model
 from sportcap.sim.samples import PersonWindows, SampleConfig
-from sportcap.sparkle.model import ModelConfig, Sparkle, centre_frames, losses, parameter_count, total_loss
+from sportcap.body.lbs import matrix_to_axis_angle, posed_joints
+from sportcap.sparkle.model import ModelConfig, Sparkle, centre_frames, losses, parameter_count, rotation_targets, total_loss
 
 
 def _batch(n=2, window=3):
@@ -34,6 +35,25 @@ def test_forward_shapes_and_gradients():
     grads = [p.grad for p in model.parameters() if p.requires_grad]
     assert all(g is not None and torch.isfinite(g).all() for g in grads)
     assert parameter_count(model) > 10_000
+
+
+def test_the_solver_bodys_joints_are_the_body_models_about_the_pelvis():
+    """smpl_joints (the optional joint loss's input) is the body model posed with the solver's
+    rotations and shape, pelvis at the origin; its loss is zero on the ground truth's own body."""
+    torch.manual_seed(0)
+    body = load_body_model()
+    model = Sparkle(ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32), body.data)
+    b = _batch()
+    out = model(b["points"], b["mask"])
+    B, T = out["rotations"].shape[:2]
+    aa = matrix_to_axis_angle(out["rotations"].reshape(-1, 3, 3)).reshape(B * T, 72)
+    posed = body(aa[:, :3], aa[:, 3:], out["betas"].repeat_interleave(T, 0)).joints.reshape(B, T, 24, 3)
+    assert torch.allclose(out["smpl_joints"], posed - posed[:, :, :1], atol=1e-4)
+    assert float(losses(out, b)["smpl_joints"].detach()) > 0.1
+    # on the ground truth's own rotations and shape the term is zero: FK and the target agree
+    rest = model.j_template + torch.einsum("bs,jks->bjk", b["betas"][:, :10], model.j_shapedirs)
+    own = out | {"smpl_joints": posed_joints(rotation_targets(b), rest, model.parents)}
+    assert float(losses(own, b)["smpl_joints"].detach()) < 1e-3
 
 
 def test_it_fits_one_batch():

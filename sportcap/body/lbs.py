@@ -142,6 +142,15 @@ def batch_rigid_transform(rot_mats: torch.Tensor, joints: torch.Tensor, parents:
     return posed, world, rel
 
 
+def posed_joints(R: torch.Tensor, rest: torch.Tensor, parents: torch.Tensor) -> torch.Tensor:
+    """Forward kinematics of local rotations R B x T x J x 3 x 3 on rest joints B x J x 3 (from the
+    shape): posed joints B x T x J x 3 about the pelvis."""
+    B, T, J = R.shape[:3]
+    posed, _, _ = batch_rigid_transform(R.reshape(B * T, J, 3, 3), rest[:, None].expand(-1, T, -1, -1).reshape(B * T, J, 3), parents)
+    posed = posed.reshape(B, T, J, 3)
+    return posed - posed[:, :, :1]
+
+
 def _homogeneous(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     """... x 3 x 3 and ... x 3 to ... x 4 x 4."""
     top = torch.cat([R, t[..., None]], dim=-1)

@@ -12,18 +12,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from sportcap.body.lbs import batch_rigid_transform
+from sportcap.body.lbs import posed_joints
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
 from sportcap.sparkle.model import GROUND_PLANE, centre_frames, mlp, rotation_6d
-
-
-def posed_joints(R: torch.Tensor, rest: torch.Tensor, parents: torch.Tensor) -> torch.Tensor:
-    """Forward kinematics of local rotations R B x T x J x 3 x 3 on rest joints B x J x 3 (from the
-    shape): posed joints B x T x J x 3 about the pelvis."""
-    B, T, J = R.shape[:3]
-    posed, _, _ = batch_rigid_transform(R.reshape(B * T, J, 3, 3), rest[:, None].expand(-1, T, -1, -1).reshape(B * T, J, 3), parents)
-    posed = posed.reshape(B, T, J, 3)
-    return posed - posed[:, :, :1]
 
 
 @dataclass(frozen=True)

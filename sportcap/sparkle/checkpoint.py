@@ -78,7 +78,8 @@ def load_weights(model: torch.nn.Module, state: dict, path, adopt_asset: bool = 
     adopt_asset (fine-tuning onto the new asset) the built model's buffers are kept. Returns the
     names of the buffers that differed.
     """
-    fixed = {k: b.detach().clone() for k, b in model.named_buffers()}
+    saved = set(model.state_dict())  # non-persistent buffers are rebuilt from the asset, never saved
+    fixed = {k: b.detach().clone() for k, b in model.named_buffers() if k in saved}
     try:
         model.load_state_dict(state)
     except RuntimeError as e:

@@ -261,6 +261,10 @@ class Sparkle(nn.Module):
         # rest pelvis = pelvis_template + pelvis_dirs @ betas: gives SMPL transl from a predicted pelvis
         self.register_buffer("pelvis_template", body.j_template[0].clone())
         self.register_buffer("pelvis_dirs", body.j_shapedirs[0].clone())  # 3 x S
+        # the solver body's joints (for its optional joint loss); derived from the asset, not saved
+        self.register_buffer("j_template", body.j_template.clone(), persistent=False)  # 24 x 3
+        self.register_buffer("j_shapedirs", body.j_shapedirs[..., :NUM_BETAS].clone(), persistent=False)  # 24 x 3 x S
+        self.register_buffer("parents", torch.as_tensor(PARENTS, dtype=torch.long), persistent=False)
 
     def forward(self, points: torch.Tensor, mask: torch.Tensor, ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
         """points B x T x N x 3 normalised, mask B x T x N. `ablate` switches parts off at inference
@@ -283,8 +287,9 @@ class Sparkle(nn.Module):
     def solve(self, joints: torch.Tensor, anchors: torch.Tensor, transl: torch.Tensor,
               ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
         """SSS: the swing-twist initialisation, then the learned refinement. joints B x T x J x 3,
-        anchors B x T x K x 3, transl B x T x 3 -> R_init and rotations B x T x J x 3 x 3, betas B x 10."""
-        from sportcap.body.lbs import batch_rodrigues
+        anchors B x T x K x 3, transl B x T x 3 -> R_init and rotations B x T x J x 3 x 3, betas B x 10,
+        and the body's joints about its pelvis B x T x J x 3."""
+        from sportcap.body.lbs import batch_rodrigues, posed_joints
         from sportcap.body.swing_twist import solve_pose
 
         B, T = joints.shape[:2]
@@ -299,15 +304,17 @@ class Sparkle(nn.Module):
         R, betas = self.solver(R_init, joints, anchors, transl)
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)
-        return {"R_init": R_init, "rotations": R, "betas": betas}
+        rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)
+        return {"R_init": R_init, "rotations": R, "betas": betas, "smpl_joints": posed_joints(R, rest, self.parents)}
 
 
 # Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus deep
-# supervision of the PST's initial joints (ours: it speeds up a short CPU training). A loss on the
-# solver body's joints was tried and dropped: at weight 1 it outweighed the rotation MSE and Ang
-# Err was 96 deg after 500 steps (24 without it).
+# supervision of the PST's initial joints (ours: it speeds up a short CPU training). The solver
+# body's joints (forward kinematics, as the baseline is trained) are not in the paper: weight 0
+# unless train.smpl_joints_weight sets it. From scratch at weight 1 that term outweighed the
+# rotation MSE and Ang Err was 96 deg after 500 steps (24 without it).
 LOSS_WEIGHTS = {"joints": 1.0, "joints_init": 0.5, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5,
-                "pose": 1.0, "betas": 0.5}
+                "pose": 1.0, "betas": 0.5, "smpl_joints": 0.0}
 POSITION_UNIT_M = 0.1  # position losses in decimetres, so the paper's weights balance terms of like size
 
 
@@ -339,6 +346,7 @@ def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
         "anchor_parts": ce(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
         "pose": nn.functional.mse_loss(out["rotations"], rotation_targets(batch)),
         "betas": nn.functional.mse_loss(out["betas"], batch["betas"]),
+        "smpl_joints": position_loss(out["smpl_joints"], batch["joints"] - batch["joints"][:, :, :1]),
     }
 
 

@@ -29,7 +29,7 @@ from sportcap.sim.config import Choice, ConfigError, ListOf, Number, Optional, d
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.baseline import losses as baseline_losses
-from sportcap.sparkle.model import ModelConfig, Sparkle, losses, parameter_count, total_loss
+from sportcap.sparkle.model import LOSS_WEIGHTS, ModelConfig, Sparkle, losses, parameter_count, total_loss
 from sportcap.sparkle.points import trim
 from sportcap.sparkle.validate import evaluate
 
@@ -54,6 +54,7 @@ SCHEMA = {
         "seed": Optional(Number(0, 2**31, integer=True), 0), "batch": Optional(_INT, 16), "lr": Optional(Number(1e-6, 1), 1e-3),
         "steps": _INT, "val_every": Optional(_INT, 500), "checkpoint_every": Optional(_INT, 200),
         "threads": Optional(_INT, 1), "warmup": Optional(Number(0, 1e9, integer=True), 200),
+        "smpl_joints_weight": Optional(Number(0, 100), 0.0),  # Sparkle's solver-body joint loss (not the paper's)
     },
 }
 
@@ -185,6 +186,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     print(f"{cfg.kind} model: {n_params:,} parameters; {len(tr)} train / {len(va)} val windows; {t['steps']} steps on {device}", flush=True)
     body = BodyModel(body_data)
     loss_fn = losses if cfg.kind == "sparkle" else baseline_losses
+    weights = LOSS_WEIGHTS | {"smpl_joints": t["smpl_joints_weight"]}
     t0, step0, log = time.monotonic(), step, (out / "log.jsonl").open("a")
     while step < t["steps"]:
         model.train()
@@ -195,7 +197,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         for g in opt.param_groups:
             g["lr"] = _lr(step, t)
         parts = loss_fn(model(b["points"], b["mask"]), b)
-        loss = total_loss(parts)
+        loss = total_loss(parts, weights)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
