@@ -239,7 +239,7 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
             g = body(f(g_aa[s, :3]), f(g_aa[s, 3:]), f(gt["betas"][p[s]]), f(g_transl[s]))
             q = body(f(p_aa[s, :3]), f(p_aa[s, 3:]), f(pred["betas"][k[s]]), f(pred["transl"][k[s], t[s]]))
             ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
-            heading = heading_error_deg(batch_rodrigues(torch.as_tensor(p_aa[s, :3])), batch_rodrigues(torch.as_tensor(g_aa[s, :3])))
+            heading = heading_error_deg(batch_rodrigues(torch.as_tensor(p_aa[s, :3])), batch_rodrigues(torch.as_tensor(g_aa[s, :3]))).numpy()
         gj, qj = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
         sj = pred["joints"][k[s], t[s]].astype(np.float64)
         gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
@@ -250,8 +250,8 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
         out["v_err_g"].append(mm(pv - gv))
         out["v_err_l"].append(mm((pv - qj[:, :1]) - (gv - gj[:, :1])))
         out["ang_err"].append(ang.numpy())
-        out["heading_err"].append(heading.numpy())
-        out["heading_flip"].append(100.0 * (heading.numpy() > 90))
+        out["heading_err"].append(heading)
+        out["heading_flip"].append(100.0 * (heading > 90))
     return {m: np.concatenate(v) for m, v in out.items()}
 
 
