@@ -288,7 +288,7 @@ class Sparkle(nn.Module):
               ablate: frozenset = frozenset()) -> dict[str, torch.Tensor]:
         """SSS: the swing-twist initialisation, then the learned refinement. joints B x T x J x 3,
         anchors B x T x K x 3, transl B x T x 3 -> R_init and rotations B x T x J x 3 x 3, betas B x 10,
-        and the body's joints about its pelvis B x T x J x 3."""
+        and in training the body's joints about its pelvis B x T x J x 3."""
         from sportcap.body.lbs import batch_rodrigues, posed_joints
         from sportcap.body.swing_twist import solve_pose
 
@@ -304,8 +304,11 @@ class Sparkle(nn.Module):
         R, betas = self.solver(R_init, joints, anchors, transl)
         if "refine" in ablate:
             R, betas = R_init, torch.zeros_like(betas)
-        rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)
-        return {"R_init": R_init, "rotations": R, "betas": betas, "smpl_joints": posed_joints(R, rest, self.parents)}
+        out = {"R_init": R_init, "rotations": R, "betas": betas}
+        if self.training:  # the joint loss's input; capture and validation pose the whole body themselves
+            rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)
+            out["smpl_joints"] = posed_joints(R, rest, self.parents)
+        return out
 
 
 # Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus deep
