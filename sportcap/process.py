@@ -127,6 +127,9 @@ def load_pose_model(config: PoseConfig):
     return model, meta
 
 
+OUTPUTS = {"tracks.csv", "tracks_mot.txt", "bodies.npz", "session.rrd", "result.mcap"}  # what process writes
+
+
 def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConfig, calibration: str | None = None, progress: bool = True) -> dict:
     """Run the pipeline; returns the summary (also written to out/summary.json)."""
     from tqdm import tqdm
@@ -210,13 +213,17 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             write(done)
     bar.close()
     wall = time.perf_counter() - t_start
+    written = [Path(w.path).name for w in writers]
+    for name in sorted(OUTPUTS - set(written)):  # e.g. a pose run's bodies.npz under a --no-pose run
+        if (out / name).exists():
+            warnings.append(f"{out / name}: left from an earlier run; this run did not write it")
     summary = {
         "log": str(log), "frames": n, "tracks": len(ids), "points_per_frame": round(n_points / max(n, 1)),
         "seconds": round(wall, 3), "frames_per_s": round(n / wall, 2) if wall > 0 else None,
         "per_stage_ms": t.per_frame_ms(n), "first_stamp_ns": first_stamp,
         "last_stamp_ns": last_stamp, "warnings": warnings, "damaged": any(_is_damage(w) for w in warnings),
         "pose": pose_info,
-        "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
+        "outputs": sorted([*written, "summary.json"]),
     }
     with atomic_path(out / "summary.json") as tmp:
         tmp.write_text(json.dumps(summary, indent=1))

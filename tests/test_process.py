@@ -73,6 +73,12 @@ def test_without_pose_and_without_a_checkpoint(session, tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert summary["pose"] is None and "bodies.npz" not in summary["outputs"] and not (tmp_path / "b" / "bodies.npz").exists()
+    # regression: the summary listed the folder, so an earlier run's file passed for this run's output
+    (tmp_path / "b" / "bodies.npz").write_bytes(b"an earlier pose run's")
+    r = _process(session / "session.mcap", tmp_path / "b", "--no-pose")
+    summary = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert r.returncode == 0 and "bodies.npz" not in summary["outputs"] and "summary.json" in summary["outputs"]
+    assert "bodies.npz: left from an earlier run" in r.stderr and "wrote bodies.npz" not in r.stdout
 
 
 def test_truncated_log_is_processed_up_to_the_damage(session, tmp_path):
