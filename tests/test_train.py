@@ -127,6 +127,25 @@ def test_a_cache_serves_only_runs_whose_data_section_built_it(tmp_path):
         ensure_data(_config(tmp_path), cache)
 
 
+def test_editing_a_rig_file_invalidates_the_cache_built_from_it(tmp_path):
+    import shutil
+
+    from sportcap.sim.config import find_config
+    from sportcap.sparkle.train import ensure_data
+
+    rig = tmp_path / "my-rig.yaml"
+    shutil.copy(find_config("sensors", "basketball-2x-os1-64"), rig)
+    _config(tmp_path, steps=1)
+    over = (("data.sensors", "[os1-128-1024, os1-64-1024]"), ("data.rigs", f"[{{sensors: {rig}, venue: basketball}}]"),
+            ("data.rig_train_windows", "1"), ("data.rig_val_windows", "1"))
+    cfg = TrainConfig.load(tmp_path / "sparkle_1.yaml", over)
+    ensure_data(cfg, tmp_path / "cache")
+    ensure_data(cfg, tmp_path / "cache")  # unchanged: reused
+    rig.write_text(rig.read_text() + "\n# a pole moved\n")
+    with pytest.raises(data.DataError, match="train_rig_0.npz: simulated with sha256 of rig .*my-rig.yaml="):
+        ensure_data(cfg, tmp_path / "cache")
+
+
 def test_a_config_takes_its_base_sections_and_replaces_those_it_names(tmp_path):
     direct, cpu = TrainConfig.load("configs/model/direct.yaml"), TrainConfig.load("configs/model/cpu.yaml")
     assert direct.kind == "direct" and direct.data == cpu.data and direct.train == cpu.train

@@ -11,6 +11,7 @@ puts the seeing sensors on the +x side, jittered a little.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -21,7 +22,10 @@ import numpy as np
 import torch
 
 from sportcap.atomic import atomic_path, read_npz
+from sportcap.body.asset import DEFAULT_ASSET
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
+from sportcap.motion.library import DEFAULT_LIBRARY
+from sportcap.sim.config import find_config
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
@@ -75,8 +79,14 @@ def build(cfg: SampleConfig, windows: int, path: str | os.PathLike, progress: bo
 
 
 def recipe(cfg: SampleConfig, windows: int) -> dict:
-    """What a shard is simulated from, as JSON values: every SampleConfig field and the window count."""
-    return json.loads(json.dumps({**{k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}, "windows": windows}))
+    """What a shard is simulated from, as JSON values: every SampleConfig field, the window count
+    and a content hash of each file the windows come from beside the code (the body asset, the
+    motion library, each rig's sensor and venue config), so editing one invalidates a cache."""
+    files = {"body asset": DEFAULT_ASSET, "motion library": DEFAULT_LIBRARY}
+    for rig, venue in cfg.rigs:
+        files[f"rig {rig}"], files[f"venue {venue}"] = find_config("sensors", rig), find_config("venues", venue)
+    digest = {f"sha256 of {k}": hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for k, p in files.items()}
+    return json.loads(json.dumps({**{k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}, "windows": windows, **digest}))
 
 
 def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
