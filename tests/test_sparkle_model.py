@@ -54,6 +54,8 @@ def test_the_solver_bodys_joints_are_the_body_models_about_the_pelvis():
     rest = model.j_template + torch.einsum("bs,jks->bjk", b["betas"][:, :10], model.j_shapedirs)
     own = out | {"smpl_joints": posed_joints(rotation_targets(b), rest, model.parents)}
     assert float(losses(own, b)["smpl_joints"].detach()) < 1e-3
+    with torch.no_grad():  # inference skips it (the pipeline poses the whole body itself)
+        assert "smpl_joints" not in losses(model.eval()(b["points"], b["mask"]), b)
 
 
 def test_it_fits_one_batch():

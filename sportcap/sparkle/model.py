@@ -336,7 +336,8 @@ def rotation_targets(batch: dict) -> torch.Tensor:
 
 
 def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
-    """The paper's losses on one batch of `sportcap.sparkle.data` windows (all terms, unweighted)."""
+    """The paper's losses on one batch of `sportcap.sparkle.data` windows (all terms, unweighted), and
+    the solver body's joint term where the outputs carry it (a model in training mode)."""
     m = batch["mask"]
     ce = nn.functional.cross_entropy
     anchor_target = torch.where(batch["anchor"] >= 0, batch["anchor"], torch.full_like(batch["anchor"], NUM_ANCHORS))
@@ -349,8 +350,8 @@ def losses(out: dict, batch: dict) -> dict[str, torch.Tensor]:
         "anchor_parts": ce(out["anchor_logits"][m], anchor_target[m]) if m.any() else out["anchor_logits"].sum() * 0,
         "pose": nn.functional.mse_loss(out["rotations"], rotation_targets(batch)),
         "betas": nn.functional.mse_loss(out["betas"], batch["betas"]),
-        "smpl_joints": position_loss(out["smpl_joints"], batch["joints"] - batch["joints"][:, :, :1]),
-    }
+    } | ({"smpl_joints": position_loss(out["smpl_joints"], batch["joints"] - batch["joints"][:, :, :1])}
+         if "smpl_joints" in out else {})
 
 
 def total_loss(parts: dict[str, torch.Tensor], weights: dict[str, float] = LOSS_WEIGHTS) -> torch.Tensor:
