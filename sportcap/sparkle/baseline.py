@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from sportcap.body.lbs import posed_joints
+from sportcap.body.lbs import blend_shapes, posed_joints
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
 from sportcap.sparkle.model import GROUND_PLANE, centre_frames, mlp, rotation_6d
 
@@ -64,7 +64,7 @@ class DirectRegression(nn.Module):
         R = rotation_6d(self.pose_head(h).reshape(B, T, NUM_JOINTS, 6))
         betas = self.shape_head(h).mean(1)
         pelvis = self.transl_head(h) + centroid * GROUND_PLANE.to(centroid)  # B x T x 3
-        rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)  # B x 24 x 3
+        rest = self.j_template + blend_shapes(betas, self.j_shapedirs)  # B x 24 x 3
         joints = posed_joints(R, rest, self.parents) + pelvis[:, :, None]
         return {"rotations": R, "betas": betas, "joints": joints, "transl": pelvis}
 

@@ -289,7 +289,7 @@ class Sparkle(nn.Module):
         """SSS: the swing-twist initialisation, then the learned refinement. joints B x T x J x 3,
         anchors B x T x K x 3, transl B x T x 3 -> R_init and rotations B x T x J x 3 x 3, betas B x 10,
         and in training the body's joints about its pelvis B x T x J x 3."""
-        from sportcap.body.lbs import batch_rodrigues, posed_joints
+        from sportcap.body.lbs import batch_rodrigues, blend_shapes, posed_joints
         from sportcap.body.swing_twist import solve_pose
 
         B, T = joints.shape[:2]
@@ -306,7 +306,7 @@ class Sparkle(nn.Module):
             R, betas = R_init, torch.zeros_like(betas)
         out = {"R_init": R_init, "rotations": R, "betas": betas}
         if self.training:  # the joint loss's input; capture and validation pose the whole body themselves
-            rest = self.j_template + torch.einsum("bs,jks->bjk", betas, self.j_shapedirs)
+            rest = self.j_template + blend_shapes(betas, self.j_shapedirs)
             out["smpl_joints"] = posed_joints(R, rest, self.parents)
         return out
 
