@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import os
+import zipfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
+
+NPZ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile)  # np.load on a missing, damaged or truncated .npz
 
 
 @contextmanager
@@ -27,14 +30,12 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 def read_npz(path: str | os.PathLike, error: type[Exception], what: str) -> dict:
     """All arrays of an .npz, never unpickling; an unreadable file raises `error` naming it."""
-    import zipfile
-
     import numpy as np
 
     try:
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    except NPZ_ERRORS as e:
         raise error(f"{path}: not a readable {what} ({e})") from None
 
 

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import os
-import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 import torch
 
+from sportcap.atomic import NPZ_ERRORS
 from sportcap.body import asset
 from sportcap.body.asset import BodyModelData
 from sportcap.body.lbs import pose_shaped, shape
@@ -109,7 +109,7 @@ def _is_sportcap_asset(path: str) -> bool:
     try:
         with np.load(path, allow_pickle=False) as z:
             return "format_version" in z.files
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+    except NPZ_ERRORS:
         return True  # let asset.read report the problem with its own message
 
 

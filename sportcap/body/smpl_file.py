@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from sportcap.atomic import NPZ_ERRORS
 from sportcap.body import asset
 from sportcap.body.asset import BodyModelData, BodyModelError
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
@@ -130,7 +131,7 @@ def _need(path: Path, ok: bool, what: str) -> None:
 def _read_npz(path: Path) -> dict:
     try:
         z = np.load(path, allow_pickle=False)  # a sportcap loader never unpickles an .npz
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    except NPZ_ERRORS as e:
         raise BodyModelError(f"{path}: not a readable SMPL .npz ({e})") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise BodyModelError(f"{path}: a single .npy array, not an SMPL .npz archive")

@@ -6,11 +6,12 @@ Also the time alignment of a prediction against ground truth recorded at another
 from __future__ import annotations
 
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from sportcap.atomic import read_npz
 
 KINDS = ("points", "boxes")
 MOT_COLUMNS = 10  # frame, id, bb_left, bb_top, bb_width, bb_height, conf, x, y, z
@@ -155,11 +156,7 @@ def _read_csv(path: Path, lines: list[str], head: int) -> TrackSet:
 
 
 def _read_npz(path: Path, body_model) -> TrackSet:
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-        raise TrackFormatError(f"{path}: not a readable .npz ({e})") from None
+    data = read_npz(path, TrackFormatError, ".npz")
     if "joints" in data:
         joints = np.asarray(data["joints"], dtype=np.float64)
         if joints.ndim != 4 or joints.shape[3] != 3:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sportcap.atomic import atomic_path, read_npz
+from sportcap.atomic import NPZ_ERRORS, atomic_path, read_npz
 from sportcap.body.asset import DEFAULT_ASSET
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
 from sportcap.motion.library import DEFAULT_LIBRARY
@@ -92,13 +92,11 @@ def recipe(cfg: SampleConfig, windows: int) -> dict:
 def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
     """Raise DataError naming the shard at path and the first setting it was simulated with other
     than `cfg` and `windows` ask: a cache is shared between runs only when their data agrees."""
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
             version = str(z["version"]) if "version" in z.files else "none"
             stored = json.loads(str(z["recipe"])) if "recipe" in z.files else None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    except NPZ_ERRORS as e:  # only two small members: read_npz would load all of a 157 MB shard
         raise DataError(f"{path}: not a readable window shard ({e})") from None
     if version != DATA_VERSION or stored is None:
         raise DataError(f"{path}: not a {DATA_VERSION} shard (version {version}); delete it to simulate it again")
