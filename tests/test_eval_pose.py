@@ -190,3 +190,30 @@ def test_motion_split_keeps_only_that_splits_trials():
     assert split_clips(clips, None) is clips
     with pytest.raises(ValueError, match="train or val"):
         split_clips(clips, "test")
+
+
+def test_a_fragment_overlapping_its_successor_scores_the_frames_it_alone_covers(truth, tmp_path, capsys):
+    """Regression: a track that ended a few frames after its player's next track began was dropped
+    whole, so which frames were scored depended on which fragment the Hungarian picked (that is,
+    on the bodies' accuracy). Now every frame of the player is scored once."""
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    split = {}
+    for name, a in arrays.items():
+        if name in ("track_ids", "timestamps_ns"):
+            continue
+        tail = a[2:3].copy()  # track 12 follows player 1; track 30 takes over at frame 8, 12 ends at 11
+        if a.shape[1:2] == (T,):  # per-frame arrays; betas are per track
+            a[2, 12:], tail[0, :8] = np.nan, np.nan
+        split[name] = np.concatenate([a, tail])
+    split["track_ids"] = np.array([7, 9, 12, 30])
+    split["timestamps_ns"] = arrays["timestamps_ns"]
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **split)
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["matched_tracks"] == 4 and s["matches"]["30"] == 1 and s["player_frames"] == 3 * T
+    assert s["all"]["j_err_g"] < 0.5

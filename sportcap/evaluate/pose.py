@@ -7,8 +7,10 @@ the ground truth's span (beyond half a sample) are not scored.
 
 Matching: each predicted track's pelvis against each player's over the frames both exist; tracks
 and players are paired by the Hungarian algorithm on the mean distance (at most `gate_m`), then
-each left-over track (a fragment after an identity switch) joins the nearest player it does not
-overlap in time, so a player's frames count whichever track followed them.
+each left-over track (a fragment after an identity switch) joins the nearest player whose frames
+it extends, scored on the frames no earlier track of that player covers, so a player's frames
+count whichever track followed them (a fragment that overlapped its successor for a few frames
+was dropped whole before, so which frames were scored depended on the bodies' accuracy).
 
 Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
 
@@ -131,8 +133,9 @@ def clear_views(pelvis: np.ndarray, sensors: np.ndarray, radius: float = OCCLUDE
     return (~blocked.any(-1)).sum(-1)
 
 
-def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) -> dict[int, int]:
-    """pred_pelvis K x T x 3, gt_pelvis P x T x 3 (NaN: absent) -> {track row: player row}."""
+def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) -> tuple[dict[int, int], np.ndarray]:
+    """pred_pelvis K x T x 3, gt_pelvis P x T x 3 (NaN: absent) -> ({track row: player row},
+    K x T frames each track is scored on)."""
     diff = np.linalg.norm(pred_pelvis[:, None] - gt_pelvis[None], axis=-1)  # K P T
     both = np.isfinite(diff)
     n = both.sum(-1)
@@ -141,19 +144,21 @@ def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) 
     rows, cols = linear_sum_assignment(np.where(cost <= gate_m, cost, big))
     match = {int(r): int(c) for r, c in zip(rows, cols) if cost[r, c] <= gate_m}
     present = np.isfinite(pred_pelvis).all(-1)  # K T
-    covered = {p: present[[k for k, q in match.items() if q == p]].any(0) for p in set(match.values())}
+    scored = np.zeros_like(present)
+    scored[list(match)] = present[list(match)]
+    covered = {p: present[k] for k, p in match.items()}
     for k in np.argsort(cost.min(1) if cost.size else np.zeros(0)):
         if k in match:
             continue
         for p in np.argsort(cost[k]):
             if cost[k, p] > gate_m:
                 break
-            seen = covered.get(int(p), np.zeros(present.shape[1], bool))
-            if not (seen & present[k]).any():
-                match[int(k)] = int(p)
-                covered[int(p)] = seen | present[k]
+            new = present[k] & ~covered.get(int(p), np.zeros(present.shape[1], bool))
+            if new.any():
+                match[int(k)], scored[k] = int(p), new
+                covered[int(p)] = covered.get(int(p), False) | new
                 break
-    return match
+    return match, scored
 
 
 def track_point_counts(path: str | Path, pred: dict) -> np.ndarray:
@@ -185,9 +190,9 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
     gt_transl = _lerp(gt["transl"].astype(np.float64), i, w)  # P Tp 3
     gt_transl[:, ~inside] = np.nan
     gt_pelvis = rest[:, None] + gt_transl
-    match = match_tracks(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, gate_m)
+    match, scored = match_tracks(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, gate_m)
     pairs = [(k, p, t) for k, p in match.items() for t in np.flatnonzero(
-        np.isfinite(pred["joints"][k]).all((1, 2)) & np.isfinite(pred["body_pose"][k]).all(1) & np.isfinite(gt_pelvis[p]).all(1))]
+        scored[k] & np.isfinite(pred["joints"][k]).all((1, 2)) & np.isfinite(pred["body_pose"][k]).all(1) & np.isfinite(gt_pelvis[p]).all(1))]
     k, p, t = (np.array(x, np.int64) for x in zip(*pairs)) if pairs else (np.zeros(0, np.int64),) * 3
     errors = _errors(body, gt, pred, k, p, t, i, w) if len(k) else {m: np.zeros(0) for m in METRICS}
     dist = np.linalg.norm(gt_pelvis[p, t][:, None] - sensors[None], axis=-1).min(1) if len(k) else np.zeros(0)
