@@ -11,6 +11,7 @@ from sportcap.body.skeleton import PARENTS
 from sportcap.export import FrameResult
 from sportcap.motion import library
 from sportcap.sparkle import checkpoint
+from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
 from sportcap.sparkle.estimate import estimate
 from sportcap.sparkle.model import ModelConfig, Sparkle
@@ -217,3 +218,20 @@ def test_pack_samples_big_rows_and_keeps_valid_points_first():
     assert pts.shape == (2, 2, 64, 3) and mask[0, 0].all() and not mask[0, 1].any()
     assert mask[1, 0].sum() == 3 and mask[1, 0, :3].all()
     assert len(np.unique(pts[0, 0], axis=0)) == 64  # distinct points picked
+
+
+def test_the_direct_baseline_captures_through_the_same_pipeline(body):
+    """The LiveHPS-style baseline runs where Sparkle does (so both are scored on one session): its
+    SMPL body is its joints' body, with no anchors or joint confidence (NaN)."""
+    torch.manual_seed(0)
+    baseline = DirectRegression(BaselineConfig(point_width=32, gru_width=32, head_widths=(32,)), body.data).eval()
+    out, _, _ = _run(baseline, CaptureConfig(window=8, temporal=True), _frames())
+    assert [r.frame for r in out] == list(range(21))
+    r = out[6]  # tracks 1 and 2, both with points
+    b = r.bodies
+    assert np.isfinite(r.skeletons).all() and np.isfinite(b.body_pose).all() and np.isnan(b.anchors).all()
+    assert np.isnan(b.joint_confidence).all()
+    with torch.no_grad():
+        posed = body(*(torch.from_numpy(np.asarray(x, np.float32)) for x in (b.global_orient, b.body_pose, b.betas, b.transl)))
+    # one shape per track (a running mean) moves transl, not the pose: the pelvis stays put
+    assert np.allclose(posed.joints[:, 0].numpy(), r.skeletons[:, 0], atol=1e-4)

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from sportcap.body.lbs import matrix_to_axis_angle
+from sportcap.body.skeleton import NUM_ANCHORS
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, turn, view_azimuth, yaw_matrix
 
@@ -60,10 +61,14 @@ def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 
 
 @torch.no_grad()
-def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
+def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
              smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
              sensor_xy: torch.Tensor | None = None) -> BodyEstimate:
     """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose).
+
+    model: a Sparkle, or the direct-regression baseline (sparkle.baseline), which gives the SMPL
+    body straight from the points: its joints are the body's, it has no anchors (NaN), no joint
+    confidence (NaN) and no skeleton for the temporal step, so `smooth` and `refine` do not apply.
 
     sensor_xy: B x T x N x 2, where the sensor that saw each point stands (venue frame); a
     view-aligned model (ModelConfig.view_align) needs it, others ignore it. Such a model sees each
@@ -80,17 +85,24 @@ def estimate(model: Sparkle, points: torch.Tensor, mask: torch.Tensor, refine: b
     pts, m, centre, view = prepare(points, mask, sensor_xy=sensor_xy if align else None)
     if align:
         pts = turn(yaw_matrix(-view), pts)
-    out = model.perceive(pts, m)
-    confidence = joint_confidence(out["part_logits"], m)
-    if smooth is not None:
-        j = out["joints"].double().cpu().numpy()
-        moved = torch.as_tensor(smooth(j, confidence.cpu().numpy()) - j, dtype=out["joints"].dtype, device=out["joints"].device)
-        out.update(joints=out["joints"] + moved, anchors=out["anchors"] + moved[:, :, model.layout.anchor_joints],
-                   transl=out["transl"] + moved[:, :, 0])
-    out.update(model.solve(out["joints"], out["anchors"], out["transl"]))
     B, T = m.shape[:2]
-    R = out["rotations"] if refine else out["R_init"]
-    joints, anchors = out["joints"], out["anchors"]
+    if isinstance(model, Sparkle):
+        out = model.perceive(pts, m)
+        confidence = joint_confidence(out["part_logits"], m)
+        if smooth is not None:
+            j = out["joints"].double().cpu().numpy()
+            moved = torch.as_tensor(smooth(j, confidence.cpu().numpy()) - j, dtype=out["joints"].dtype, device=out["joints"].device)
+            out.update(joints=out["joints"] + moved, anchors=out["anchors"] + moved[:, :, model.layout.anchor_joints],
+                       transl=out["transl"] + moved[:, :, 0])
+        out.update(model.solve(out["joints"], out["anchors"], out["transl"]))
+        R = out["rotations"] if refine else out["R_init"]
+        anchors = out["anchors"]
+    else:
+        out = model(pts, m)
+        R = out["rotations"]
+        anchors = torch.full((B, T, NUM_ANCHORS, 3), float("nan"), dtype=pts.dtype)
+        confidence = torch.full((B, T, NUM_JOINTS), float("nan"), dtype=pts.dtype)
+    joints = out["joints"]
     if align:  # back to the venue's axes: positions, and the root rotation (the others are local)
         back = yaw_matrix(view)
         joints, anchors = turn(back, joints), turn(back, anchors)
