@@ -153,10 +153,10 @@ def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) 
         for p in np.argsort(cost[k]):
             if cost[k, p] > gate_m:
                 break
-            new = present[k] & ~covered.get(int(p), np.zeros(present.shape[1], bool))
+            seen = covered.get(int(p), np.zeros(present.shape[1], bool))
+            new = present[k] & ~seen
             if new.any():
-                match[int(k)], scored[k] = int(p), new
-                covered[int(p)] = covered.get(int(p), False) | new
+                match[int(k)], scored[k], covered[int(p)] = int(p), new, seen | new
                 break
     return match, scored
 
