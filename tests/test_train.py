@@ -104,6 +104,15 @@ def test_read_refuses_a_foreign_shard(tmp_path):
         data.read([p])
 
 
+def test_check_names_an_unreadable_shard(tmp_path):
+    from sportcap.sim.samples import SampleConfig
+
+    for name, content in (("empty.npz", b""), ("junk.npz", b"not a shard\n" * 10)):
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(data.DataError, match=f"{name}: not a readable window shard"):
+            data.check(tmp_path / name, SampleConfig(), 1)
+
+
 def test_a_cache_serves_only_runs_whose_data_section_built_it(tmp_path):
     """Regression: a run whose data section differed from its --data cache trained silently on the
     cache's windows. Now each shard records its settings; train.seed (the batches') may differ,
