@@ -242,12 +242,11 @@ def _is_damage(message: str) -> bool:
 
 
 def _result(frame: int, stamp_ns: int, det, tracks) -> FrameResult:
-    """The frame's exported view: moving points tagged with the track their cluster fed."""
-    det_to_track = {t.detection: t.track_id for t in tracks if t.detection >= 0}
-    cluster = det.point_cluster
-    point_track = np.full(len(cluster), -1, dtype=np.int32)
-    for d, tid in det_to_track.items():
-        point_track[cluster == d] = tid
+    """The frame's exported view: moving points tagged with the track their cluster fed (or was
+    cut off)."""
+    point_track = np.full(len(det.point_cluster), -1, dtype=np.int32)
+    for t in tracks:
+        point_track[np.isin(det.point_cluster, t.clusters)] = t.track_id
     k = len(tracks)
     arr = lambda f, shape: np.array([f(t) for t in tracks], dtype=np.float64).reshape(shape)  # noqa: E731
     return FrameResult(

@@ -148,6 +148,30 @@ def test_a_fragment_beside_a_tracked_player_starts_no_track():
     assert [s.track_id for s in out] == [1, 2]
 
 
+def test_a_fragment_feeds_no_tentative_track():
+    # Regression (held-out session seed 201, frames 65-77): a player reaching overhead was split
+    # at his raised hand into two clusters 0.52-0.68 m apart for three frames. The first piece was
+    # just far enough to start a tentative track, the next two confirmed it (a fragment fed it),
+    # and the ghost then took the player over: an ID switch and ten false positives.
+    trk = Tracker()
+    away = {10: 0.56, 11: 0.52, 12: 0.68, 18: 0.57, 19: 0.51, 21: 0.54, 22: 0.39}  # fragment distance, m
+    for k in range(30):
+        stamp = k * STEP_NS
+        x = np.array([[1.0 + 0.05 * k, 2.0]])
+        seen = np.vstack([x, x + [away[k] * 0.8, away[k] * 0.6]]) if k in away else x
+        out = trk.update(detections(stamp, seen, 1.8, np.full(len(seen), stamp)))
+        assert [s.track_id for s in out] in ([], [1]), k
+        if out and k in away and away[k] < 0.55:  # the piece is his: its points go to his body capture
+            assert out[0].detection == 0 and out[0].fragments == (1,) and out[0].clusters == (0, 1), k
+        elif out:
+            assert out[0].fragments == (), k
+    # Apart by more than birth_min_sep_m for three frames, a second player is a track.
+    for k in range(30, 34):
+        x = np.array([[1.0 + 0.05 * k, 2.0]])
+        out = trk.update(detections(k * STEP_NS, np.vstack([x, x + [0.0, 0.7]]), 1.8))
+    assert len(out) == 2 and out[0].track_id == 1
+
+
 def test_a_lost_track_competes_with_active_ones():
     # Regression (corner seed 101, frame 109): a short runner passes a tall standing player, hidden
     # behind him for two frames, and turns. He reappears 0.24 m from the standing player's track and

@@ -133,11 +133,12 @@ tracker:
   # unmatched detection inside the gates of a track matched in the frame, seen at least this much
   # earlier or later than that track's detection, starts no new track.
   duplicate_min_dt_s: 0.03
-  # Nor does an unmatched detection closer than this to the detection of a confirmed track matched
-  # in the frame: it is a fragment of that player (an arm held out, a leg mid-stride, cut off by
-  # the head-peak split). Over corner seeds 101-103 and open play seed 102, 134 of 137 such
-  # would-be births within 0.55 m had the same nearest player as their neighbour; a new player
-  # beside a tracked one waits until they are this far apart.
+  # A detection closer than this to the detection of a confirmed or lost track matched in the
+  # frame is a fragment of that player (an arm held out or raised, a leg mid-stride, cut off by
+  # the head-peak split): it starts no track and feeds no tentative one. Over corner seeds
+  # 101-103 and open play seed 102, 134 of 137 such would-be births within 0.55 m had the same
+  # nearest player as their neighbour; a new player beside a tracked one waits until they are
+  # this far apart.
   birth_min_sep_m: 0.55
   # Weight of a new detection in the exponentially smoothed size.
   size_smoothing: 0.3

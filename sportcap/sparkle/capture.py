@@ -1,7 +1,7 @@
 """Per-track body capture, streaming: the tracked players' points through Sparkle, frame by frame.
 
 Each frame, `track_points` takes the moving points of every track matched in it (the detector's
-`point_cluster` and the track's `detection`) and moves each point to the frame's time along the
+`point_cluster` and the track's `clusters`: its detection and the fragments cut off it) and moves each point to the frame's time along the
 track's velocity from its own time: the four sensors are not synchronised, and a frame's points
 span about 180 ms, in which a sprinter moves 1.6 m.
 
@@ -65,14 +65,14 @@ def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray,
 
     times_ns (M,) int64, moving_points (M, 3) and sensor_xy (M, 2) (the position of the sensor that
     saw each) of the frame's moving points, point_cluster (M,) their detection (-1: none); tracks:
-    TrackState-like (track_id, detection, velocity (2,) m/s). Returns {track id: (n, 5) float32,
+    TrackState-like (track_id, clusters: its detections, velocity (2,) m/s). Returns {track id: (n, 5) float32,
     venue frame: x, y, z, sensor x, sensor y}, each point moved by velocity x (stamp - its time).
     """
     out = {}
     for t in tracks:
-        if t.detection < 0:
+        if not t.clusters:
             continue
-        sel = np.flatnonzero(point_cluster == t.detection)
+        sel = np.flatnonzero(np.isin(point_cluster, t.clusters))
         p = moving_points[sel].astype(np.float64)
         p[:, :2] += ((int(stamp_ns) - times_ns[sel]) * 1e-9)[:, None] * np.asarray(t.velocity, np.float64)[None, :2]
         out[int(t.track_id)] = np.concatenate([p, sensor_xy[sel]], 1).astype(np.float32)

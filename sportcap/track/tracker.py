@@ -55,6 +55,12 @@ class TrackState:
     hits: int
     time_since_update_s: float
     detection: int = -1  # index of the detection matched this frame, -1 when coasting
+    fragments: tuple[int, ...] = ()  # detections cut off this player this frame (see update)
+
+    @property
+    def clusters(self) -> tuple[int, ...]:
+        """The detections whose points are this player's this frame: his own and its fragments."""
+        return (self.detection, *self.fragments) if self.detection >= 0 else ()
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,7 @@ class _Track:
     hits: int = 1
     missed: list[int] = field(default_factory=list)  # stamps of the frames coasted since
     detection: int = -1  # this frame's matched detection
+    fragments: tuple[int, ...] = ()  # this frame's detections beside it that are pieces of it
 
 
 class Tracker:
@@ -184,19 +191,26 @@ class Tracker:
         # runner's lost track was asked). Low-confidence detections (often clutter) only extend
         # tracks matched in the previous frame; tentative tracks get the high-confidence rest.
         m_known, unmatched, rest = _match(active + lost, det, r2, usable, cfg)
-        high = rest[det.confidence[rest] >= cfg.high_thresh]
+        # A head-peak split that cuts off a raised arm or a striding leg leaves a second cluster
+        # beside the player: within birth_min_sep_m of a known track's detection it is a fragment,
+        # his points (for body capture), which neither starts a track nor feeds a tentative one
+        # (fed, it was confirmed in three frames on a player reaching overhead, then took him over).
+        free = np.setdiff1d(np.arange(len(det)), [j for _, j in m_known])
+        owner = _nearest_beside(det.position[:, :2], np.array([j for _, j in m_known], np.int64), free,
+                                cfg.birth_min_sep_m)
+        for trk in self._tracks:
+            trk.fragments = ()
+        for k, (trk, _) in enumerate(m_known):
+            trk.fragments = tuple(int(j) for j in free[owner == k])
+        high = rest[(det.confidence[rest] >= cfg.high_thresh) & ~np.isin(rest, free[owner >= 0])]
         m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
         matched = m_known + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
-        # A runner that two sensors see far apart in time gives two clusters up to a metre apart,
-        # and a head-peak split that cuts off an arm or a striding leg a second cluster beside the
-        # player: neither starts a second track (the one a confirmed track explains at its own
-        # time, the one within birth_min_sep_m of a confirmed track's detection).
-        confirmed = [(t, j) for t, j in matched if t.state == CONFIRMED]
-        high = high[~_seen_twice([t for t, _ in confirmed], det, r2, high, cfg)
-                    & ~_beside(det.position[:, :2], np.array([j for _, j in confirmed], np.int64), high,
-                               cfg.birth_min_sep_m)]
+        # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
+        # the one a confirmed track explains at its own time starts no second track.
+        confirmed = [t for t, _ in matched if t.state == CONFIRMED]
+        high = high[~_seen_twice(confirmed, det, r2, high, cfg)]
         for trk in unmatched + tentative:
             trk.missed.append(det.stamp_ns)
             trk.detection = -1
@@ -342,12 +356,14 @@ def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.n
     return (inside & (np.abs(dt) >= cfg.duplicate_min_dt_s)).any(0)
 
 
-def _beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_m: float) -> np.ndarray:
-    """(len(idx),) bool: detections idx (of all (D, 2) positions xy) closer than min_sep_m to one
-    of the detections `taken` (indices into xy)."""
+def _nearest_beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_m: float) -> np.ndarray:
+    """(len(idx),) int64: for detections idx (of all (D, 2) positions xy), which of the detections
+    `taken` (indices into xy) is the nearest one closer than min_sep_m, as a position in `taken`;
+    -1 where none is."""
     if taken.size == 0 or idx.size == 0:
-        return np.zeros(idx.size, bool)
-    return (np.linalg.norm(xy[idx, None] - xy[None, taken], axis=-1) < min_sep_m).any(1)
+        return np.full(idx.size, -1, np.int64)
+    d = np.linalg.norm(xy[idx, None] - xy[None, taken], axis=-1)
+    return np.where(d.min(1) < min_sep_m, d.argmin(1), -1)
 
 
 def _height_var(n_points: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
@@ -419,4 +435,5 @@ def _state(trk: _Track, stamp_ns: int) -> TrackState:
     x = kalman.transition((stamp_ns - trk.t_ns) * 1e-9) @ trk.kf.x[:, 0]
     since = 0.0 if trk.detection >= 0 else (stamp_ns - trk.obs_stamp) * 1e-9
     return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
-                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, since, trk.detection)
+                      trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, since, trk.detection,
+                      trk.fragments)
