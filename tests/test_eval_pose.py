@@ -217,3 +217,27 @@ def test_a_fragment_overlapping_its_successor_scores_the_frames_it_alone_covers(
     s = json.loads(out)
     assert s["matched_tracks"] == 4 and s["matches"]["30"] == 1 and s["player_frames"] == 3 * T
     assert s["all"]["j_err_g"] < 0.5
+
+
+def test_frames_a_track_spends_on_another_player_are_broken_down_apart(truth, tmp_path, capsys):
+    """Tracks 7 and 9 swap players 2 and 3 for the last six frames (an identity switch in
+    contact): those frames still count against the matched player, and the identity breakdown
+    tells them from the frames where body capture alone is measured."""
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    for name, a in arrays.items():
+        if a.ndim >= 2 and a.shape[1] == T:
+            a[[0, 1], 14:] = a[[1, 0], 14:]
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json", "--gate", "5")
+    assert code == 0, err
+    s = json.loads(out)
+    assert s["matches"] == {"7": 2, "9": 3, "12": 1} and s["player_frames"] == 3 * T
+    on, off = s["by_identity"]["on its player"], s["by_identity"]["off its player"]
+    assert on["n"] == 3 * T - 12 and on["j_err_g"] < 0.5
+    assert off["n"] == 12 and off["j_err_g"] > 10_000  # the other player's body, 12 m away
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--gate", "5")
+    assert "| track off its player in the frame | 12 |" in out

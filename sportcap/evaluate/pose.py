@@ -24,6 +24,12 @@ Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
 - heading: the ground-plane angle between where the body faces and where the player faces, and
   the share of player-frames more than 90 degrees off (% facing flipped: front and back confused).
 
+Identity: a track matched to a player may follow another for a while (an identity switch in
+contact); those frames are scored against the matched player, as a user of the track would see
+them, and broken down apart: "on its player" where the frame's own Hungarian pairing of tracks
+and players (pelvis distance, at most `gate_m`) pairs the track with its matched player, "off its
+player" elsewhere. The first is body capture's accuracy, the difference the tracker's cost.
+
 Breakdowns: the player's distance to the nearest sensor (pelvis to sensor origin) and occlusion.
 Occlusion, from the ground truth only: a sensor's view of a player is blocked when another
 player's pelvis lies between them on the ground plane within `OCCLUDER_RADIUS_M` of the sight
@@ -161,6 +167,22 @@ def match_tracks(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, gate_m: float) 
     return match, scored
 
 
+def on_player(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, k: np.ndarray, p: np.ndarray, t: np.ndarray,
+              gate_m: float) -> np.ndarray:
+    """pred_pelvis K x T x 3, gt_pelvis P x T x 3 (NaN: absent), scored player-frames (n,) track
+    rows k, player rows p, frames t -> (n,) bool: the frame's own Hungarian pairing of tracks and
+    players (pelvis distance at most gate_m) pairs track k with player p."""
+    out = np.zeros(len(k), bool)
+    for f in np.unique(t):
+        d = np.linalg.norm(pred_pelvis[:, f, None] - gt_pelvis[None, :, f], axis=-1)  # K P
+        d = np.where(np.isfinite(d), d, np.inf)
+        rows, cols = linear_sum_assignment(np.where(d <= gate_m, d, 1e9))
+        pair = {int(a): int(b) for a, b in zip(rows, cols) if d[a, b] <= gate_m}
+        sel = np.flatnonzero(t == f)
+        out[sel] = [pair.get(int(a)) == int(b) for a, b in zip(k[sel], p[sel])]
+    return out
+
+
 def track_point_counts(path: str | Path, pred: dict) -> np.ndarray:
     """K x T points per track and frame of bodies.npz arrays `pred`, from the tracks.csv at path
     (-1 where the table has no row)."""
@@ -204,6 +226,7 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
         sel = np.isin(t, f)
         views[sel] = cv[np.searchsorted(f, t[sel]), p[sel]]
     gt_frames = int(np.isfinite(gt_pelvis).all(-1).sum())
+    on = on_player(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, k, p, t, gate_m)
     bins = {}
     for lo, hi in zip(DISTANCE_BINS_M[:-1], DISTANCE_BINS_M[1:]):
         bins[f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">{lo:g} m"] = _summary(errors, (dist >= lo) & (dist < hi))
@@ -221,6 +244,7 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
         "by_distance": bins,
         "by_clear_views": {str(v): _summary(errors, views == v) for v in range(len(sensors) + 1)},
         "by_points": by_points,
+        "by_identity": {"on its player": _summary(errors, on), "off its player": _summary(errors, ~on)},
         "occlusion": f"sensors with a clear view: no other player's pelvis within {OCCLUDER_RADIUS_M} m of the "
                      "ground-plane sight line from the sensor to the player, between them",
     }
@@ -270,6 +294,7 @@ def format_table(s: dict) -> str:
     rows += [(f"distance {b}", v) for b, v in s["by_distance"].items()]
     rows += [(f"{v} clear sensor view(s)", r) for v, r in s["by_clear_views"].items()]
     rows += [(f"{b} on the track", r) for b, r in s["by_points"].items()]
+    rows += [(f"track {b} in the frame", r) for b, r in s["by_identity"].items()]
     f = lambda v: "n/a" if v is None else f"{v:.1f}"  # noqa: E731
     lines = ["| player-frames | n | " + " | ".join(_NAMES[m] for m in METRICS) + " |", "|---" * (len(METRICS) + 2) + "|"]
     lines += [f"| {name} | {r['n']} | " + " | ".join(f(r[m]) for m in METRICS) + " |" for name, r in rows]
