@@ -18,7 +18,8 @@ it tells apart players in contact whom position alone cannot. So is each detecti
 Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
 frame's stamp. Lost (coasting)
 tracks are reported too, with state "lost", while they have gone without a detection for at most
-`report_lost_s` (default 0: never). Tentative tracks are never reported.
+`report_lost_s` (default 0: never). Tentative tracks are never reported. Each state names its
+detection and the fragments cut off its player (`clusters`): their points are his.
 """
 
 from __future__ import annotations
