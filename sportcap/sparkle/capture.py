@@ -1,9 +1,10 @@
 """Per-track body capture, streaming: the tracked players' points through Sparkle, frame by frame.
 
 Each frame, `track_points` takes the moving points of every track matched in it (the detector's
-`point_cluster` and the track's `clusters`: its detection and the fragments cut off it) and moves each point to the frame's time along the
-track's velocity from its own time: the four sensors are not synchronised, and a frame's points
-span about 180 ms, in which a sprinter moves 1.6 m.
+`point_cluster` and the track's `clusters`: its detection and the fragments cut off it) and
+moves each point to the frame's time along the track's velocity from its own time: the four
+sensors are not synchronised, and a frame's points span about 180 ms, in which a sprinter moves
+1.6 m.
 
 `Capture` keeps the last T frames (T = the checkpoint's window) and, every S frames (the stride,
 T/2 by default), runs the network once on a batch of windows, one per track of the frames it
@@ -65,8 +66,9 @@ def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray,
 
     times_ns (M,) int64, moving_points (M, 3) and sensor_xy (M, 2) (the position of the sensor that
     saw each) of the frame's moving points, point_cluster (M,) their detection (-1: none); tracks:
-    TrackState-like (track_id, clusters: its detections, velocity (2,) m/s). Returns {track id: (n, 5) float32,
-    venue frame: x, y, z, sensor x, sensor y}, each point moved by velocity x (stamp - its time).
+    TrackState-like (track_id, clusters: its detections, velocity (2,) m/s). Returns {track id:
+    (n, 5) float32, venue frame: x, y, z, sensor x, sensor y}, each point moved by velocity x
+    (stamp - its time).
     """
     out = {}
     for t in tracks:
