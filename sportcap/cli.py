@@ -86,6 +86,8 @@ def _process(args) -> int:
     from sportcap.process import PipelineConfig, process
 
     cfg = PipelineConfig.load(args.config)
+    if args.venue:
+        cfg = dataclasses.replace(cfg, venue=args.venue)
     if args.no_pose or args.checkpoint:
         pose = dataclasses.replace(cfg.pose, enabled=not args.no_pose, checkpoint=args.checkpoint or cfg.pose.checkpoint)
         cfg = dataclasses.replace(cfg, pose=pose)
@@ -236,6 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("log", type=Path, help="MCAP log with ROS 2 PointCloud2 or foxglove.PointCloud topics")
     pr.add_argument("--out", required=True, type=Path, help="output folder")
     pr.add_argument("--config", default=None, help="pipeline YAML (default: configs/pipeline/default.yaml)")
+    pr.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML, whose activity zone is cropped to (default: the config's, football)")
     pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
     pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")
     pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture: tracking only")

@@ -218,7 +218,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         if (out / name).exists():
             warnings.append(f"{out / name}: left from an earlier run; this run did not write it")
     summary = {
-        "log": str(log), "frames": n, "tracks": len(ids), "points_per_frame": round(n_points / max(n, 1)),
+        "log": str(log), "venue": config.venue, "frames": n, "tracks": len(ids), "points_per_frame": round(n_points / max(n, 1)),
         "seconds": round(wall, 3), "frames_per_s": round(n / wall, 2) if wall > 0 else None,
         "per_stage_ms": t.per_frame_ms(n), "first_stamp_ns": first_stamp,
         "last_stamp_ns": last_stamp, "warnings": warnings, "damaged": any(_is_damage(w) for w in warnings),

@@ -150,3 +150,17 @@ def test_frames_carry_when_they_were_observed():
     obs = np.array([f.observed_ns for f in out])
     assert np.all(np.diff(obs) > 0)
     np.testing.assert_allclose(obs - np.array([f.stamp_ns for f in out]), (P / 2 + (60_000_000 + P / 2)) / 2, atol=2e6)
+
+
+def test_venue_sets_the_activity_zone(session, tmp_path):
+    """--venue picks the venue whose activity zone is cropped to (a basketball log needs no config
+    of its own): the football session through the basketball court keeps only the players on it."""
+    r = _process(session / "session.mcap", tmp_path / "court", "--no-pose", "--venue", "basketball")
+    assert r.returncode == 0, r.stderr
+    assert _process(session / "session.mcap", tmp_path / "pitch", "--no-pose").returncode == 0
+    pitch, court = (read_tracks_csv(tmp_path / d / "tracks.csv") for d in ("pitch", "court"))
+    on = lambda rows: (np.abs(rows["x"]) <= 16.5) & (np.abs(rows["y"]) <= 10.0)  # noqa: E731
+    assert on(pitch).any() and not on(pitch).all() and len(court["x"]) and on(court).all()
+    assert json.loads((tmp_path / "court" / "summary.json").read_text())["venue"] == "basketball"
+    r = _process(session / "session.mcap", tmp_path / "o", "--no-pose", "--venue", "nowhere")
+    assert r.returncode == 1 and r.stderr.count("\n") == 1 and "nowhere" in r.stderr
