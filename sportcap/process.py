@@ -127,7 +127,8 @@ def load_pose_model(config: PoseConfig):
     return model, meta
 
 
-OUTPUTS = {"tracks.csv", "tracks_mot.txt", "bodies.npz", "session.rrd", "result.mcap"}  # what process writes
+# What process writes, by writer; a file of these left from an earlier run is warned about.
+OUTPUTS = {"tracks": "tracks.csv", "mot": "tracks_mot.txt", "bodies": "bodies.npz", "rrd": "session.rrd", "mcap": "result.mcap"}
 
 
 def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConfig, calibration: str | None = None, progress: bool = True) -> dict:
@@ -152,14 +153,14 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     venue = load_venue(config.venue)
     detector = Detector(venue, config.detector)
     tracker = Tracker(config.tracker)
-    writers = [TracksCsvWriter(out / "tracks.csv"), MotWriter(out / "tracks_mot.txt")]
+    writers = [TracksCsvWriter(out / OUTPUTS["tracks"]), MotWriter(out / OUTPUTS["mot"])]
     if capture is not None:
-        writers.append(BodiesWriter(out / "bodies.npz", pelvis_dirs=capture.pelvis_dirs))
+        writers.append(BodiesWriter(out / OUTPUTS["bodies"], pelvis_dirs=capture.pelvis_dirs))
     if config.rrd:
         outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
-        writers.append(RerunWriter(out / "session.rrd", static_points=None, venue_outline=outline, body_model=body_model))
+        writers.append(RerunWriter(out / OUTPUTS["rrd"], static_points=None, venue_outline=outline, body_model=body_model))
     if config.result_mcap:
-        writers.append(FoxgloveWriter(out / "result.mcap", {k: (p.translation, p.rotation) for k, p in poses.items()}))
+        writers.append(FoxgloveWriter(out / OUTPUTS["mcap"], {k: (p.translation, p.rotation) for k, p in poses.items()}))
     t = Timings()
     n = n_points = 0
     ids: set[int] = set()
@@ -214,7 +215,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     bar.close()
     wall = time.perf_counter() - t_start
     written = [Path(w.path).name for w in writers]
-    for name in sorted(OUTPUTS - set(written)):  # e.g. a pose run's bodies.npz under a --no-pose run
+    for name in sorted(set(OUTPUTS.values()) - set(written)):  # e.g. a pose run's bodies.npz under a --no-pose run
         if (out / name).exists():
             warnings.append(f"{out / name}: left from an earlier run; this run did not write it")
     summary = {
