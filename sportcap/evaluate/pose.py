@@ -173,12 +173,13 @@ def on_player(pred_pelvis: np.ndarray, gt_pelvis: np.ndarray, k: np.ndarray, p: 
     rows k, player rows p, frames t -> (n,) bool: the frame's own Hungarian pairing of tracks and
     players (pelvis distance at most gate_m) pairs track k with player p."""
     out = np.zeros(len(k), bool)
-    for f in np.unique(t):
+    order = np.argsort(t, kind="stable")  # one pass over the frames, not one scan per frame
+    frames, start = np.unique(t[order], return_index=True)
+    for f, sel in zip(frames, np.split(order, start[1:])):
         d = np.linalg.norm(pred_pelvis[:, f, None] - gt_pelvis[None, :, f], axis=-1)  # K P
         d = np.where(np.isfinite(d), d, np.inf)
         rows, cols = linear_sum_assignment(np.where(d <= gate_m, d, 1e9))
         pair = {int(a): int(b) for a, b in zip(rows, cols) if d[a, b] <= gate_m}
-        sel = np.flatnonzero(t == f)
         out[sel] = [pair.get(int(a)) == int(b) for a, b in zip(k[sel], p[sel])]
     return out
 
