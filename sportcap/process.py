@@ -190,7 +190,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             if capture is not None:
                 times = np.concatenate([s.time_ns for s in frame.scans])[det.moving_index] if frame.scans else np.zeros(0, np.int64)
                 at = np.array([poses[s.sensor].translation[:2] for s in frame.scans]).reshape(-1, 2)
-                points = track_points(frame.observed_ns, times, det.moving_points, det.point_cluster, tracks, at[det.moving_scan])
+                points = track_points(frame.observed_ns, times, det.moving_points, result.point_track, tracks, at[det.moving_scan])
                 done = capture.push(result, points)
             else:
                 done = [result]

@@ -72,16 +72,16 @@ def test_temporal_fills_an_unseen_joint_from_its_neighbours_in_time(body):
 
 
 def test_track_points_moves_each_point_to_the_frame_time():
-    class T:  # its detection is cluster 1, and cluster 2 was cut off it
-        track_id, clusters, velocity = 7, (1, 2), np.array([2.0, -1.0])
+    class T:  # its detection's points and a fragment cut off it (the last point)
+        track_id, velocity = 7, np.array([2.0, -1.0])
 
     class Lost:
-        track_id, clusters, velocity = 8, (), np.array([0.0, 0.0])
+        track_id, velocity = 8, np.array([0.0, 0.0])
 
     pts = np.array([[1.0, 1.0, 1.0], [5.0, 5.0, 1.0], [2.0, 2.0, 0.5], [1.5, 1.0, 1.9]], np.float32)
     times = np.array([900_000_000, 0, 1_100_000_000, 1_000_000_000], np.int64)
     at = np.array([[0.0, 0.0], [9.0, 9.0], [-3.0, 4.0], [0.0, 0.0]])
-    out = track_points(1_000_000_000, times, pts, np.array([1, 0, 1, 2]), [T(), Lost()], at)
+    out = track_points(1_000_000_000, times, pts, np.array([7, -1, 7, 7]), [T(), Lost()], at)
     assert set(out) == {7}
     assert np.allclose(out[7], [[1.2, 0.9, 1.0, 0.0, 0.0], [1.8, 2.1, 0.5, -3.0, 4.0], [1.5, 1.0, 1.9, 0.0, 0.0]],
                        atol=1e-6)

@@ -164,3 +164,18 @@ def test_venue_sets_the_activity_zone(session, tmp_path):
     assert json.loads((tmp_path / "court" / "summary.json").read_text())["venue"] == "basketball"
     r = _process(session / "session.mcap", tmp_path / "o", "--no-pose", "--venue", "nowhere")
     assert r.returncode == 1 and r.stderr.count("\n") == 1 and "nowhere" in r.stderr
+
+
+def test_a_tracks_fragments_are_its_points():
+    """The frame's point_track (what body capture and both viewers read) gives a track the points
+    of its detection and of the fragments cut off its player, and a coasting track none."""
+    from types import SimpleNamespace
+
+    from sportcap.process import _result
+
+    det = SimpleNamespace(point_cluster=np.array([0, 1, -1, 2, 1], np.int32), moving_points=np.zeros((5, 3), np.float32))
+    mine = SimpleNamespace(track_id=4, clusters=(1, 2), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
+                           n_points=3, confidence=0.9)
+    coasting = SimpleNamespace(track_id=5, clusters=(), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
+                               n_points=0, confidence=0.5)
+    assert _result(0, 0, det, [mine, coasting]).point_track.tolist() == [-1, 4, -1, 4, 4]

@@ -1,10 +1,9 @@
 """Per-track body capture, streaming: the tracked players' points through Sparkle, frame by frame.
 
-Each frame, `track_points` takes the moving points of every track matched in it (the detector's
-`point_cluster` and the track's `clusters`: its detection and the fragments cut off it) and
-moves each point to the frame's time along the track's velocity from its own time: the four
-sensors are not synchronised, and a frame's points span about 180 ms, in which a sprinter moves
-1.6 m.
+Each frame, `track_points` takes the moving points of every track matched in it (the frame's
+`point_track`: its detection's points and the fragments cut off it) and moves each point to the
+frame's time along the track's velocity from its own time: the four sensors are not
+synchronised, and a frame's points span about 180 ms, in which a sprinter moves 1.6 m.
 
 `Capture` keeps the last T frames (T = the checkpoint's window) and, every S frames (the stride,
 T/2 by default), runs the network once on a batch of windows, one per track of the frames it
@@ -60,21 +59,21 @@ class CaptureConfig:
         return self.stride or max(1, self.window // 2)
 
 
-def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_cluster: np.ndarray,
+def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_track: np.ndarray,
                  tracks, sensor_xy: np.ndarray) -> dict[int, np.ndarray]:
     """Each matched track's points at the frame's time, with where their sensors stand.
 
     times_ns (M,) int64, moving_points (M, 3) and sensor_xy (M, 2) (the position of the sensor that
-    saw each) of the frame's moving points, point_cluster (M,) their detection (-1: none); tracks:
-    TrackState-like (track_id, clusters: its detections, velocity (2,) m/s). Returns {track id:
-    (n, 5) float32, venue frame: x, y, z, sensor x, sensor y}, each point moved by velocity x
-    (stamp - its time).
+    saw each) of the frame's moving points, point_track (M,) the track each belongs to (-1: none;
+    FrameResult.point_track); tracks: TrackState-like (track_id, velocity (2,) m/s). Returns {track
+    id: (n, 5) float32, venue frame: x, y, z, sensor x, sensor y} for the tracks with points, each
+    point moved by velocity x (stamp - its time).
     """
     out = {}
     for t in tracks:
-        if not t.clusters:
+        sel = np.flatnonzero(point_track == t.track_id)
+        if sel.size == 0:  # coasting: no detection this frame
             continue
-        sel = np.flatnonzero(np.isin(point_cluster, t.clusters))
         p = moving_points[sel].astype(np.float64)
         p[:, :2] += ((int(stamp_ns) - times_ns[sel]) * 1e-9)[:, None] * np.asarray(t.velocity, np.float64)[None, :2]
         out[int(t.track_id)] = np.concatenate([p, sensor_xy[sel]], 1).astype(np.float32)

@@ -196,9 +196,9 @@ class Tracker:
         # beside the player: within birth_min_sep_m of a known track's detection it is a fragment,
         # his points (for body capture), which neither starts a track nor feeds a tentative one
         # (fed, it was confirmed in three frames on a player reaching overhead, then took him over).
-        free = np.setdiff1d(np.arange(len(det)), [j for _, j in m_known])
-        owner = _nearest_beside(det.position[:, :2], np.array([j for _, j in m_known], np.int64), free,
-                                cfg.birth_min_sep_m)
+        known = np.array([j for _, j in m_known], np.int64)
+        free = np.setdiff1d(np.arange(len(det)), known)
+        owner = _nearest_beside(det.position[:, :2], known, free, cfg.birth_min_sep_m)
         for trk in self._tracks:
             trk.fragments = ()
         for k, (trk, _) in enumerate(m_known):
