@@ -78,7 +78,7 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     """Our detector + tracker against the naive baseline (DBSCAN + frame-to-frame Hungarian) on
     simulated sessions (seeds the tests never use), both scored against the ground truth.
 
-    Sessions are simulated once into workdir and reused. Both trackers see the same frames and the
+    Sessions are simulated once into workdir and reused while the simulator's version is the same. Both trackers see the same frames and the
     same foreground points; frames/s counts detection + tracking only.
     """
     from pathlib import Path
@@ -87,7 +87,7 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     from sportcap.detect import Detector
     from sportcap.ingest import frames
     from sportcap.process import PipelineConfig
-    from sportcap.sim.session import SimConfig, simulate
+    from sportcap.sim.session import SimConfig, is_current, simulate
     from sportcap.sim.venue import load_venue
     from sportcap.track import Tracker
     from sportcap.track.baseline import BaselineTracker, dbscan_detections
@@ -99,7 +99,7 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
         for seed in seeds:
             n = players or (12 if scenario == "corner" else 25)
             session = Path(workdir) / f"{scenario}-{n}p-{duration_s:g}s-seed{seed}"
-            if not (session / "gt.npz").exists():
+            if not is_current(session):
                 print(f"simulating {session.name} ...")
                 simulate(SimConfig(players=n, duration_s=duration_s, seed=seed, scenario=scenario), session, progress=False)
             detector, ours, base = Detector(load_venue(cfg.venue), cfg.detector), Tracker(cfg.tracker), BaselineTracker()
@@ -128,6 +128,55 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     for r in rows:
         print(f"{r['scenario']:8s} {r['seed']:5d} {r['tracker']:9s} {r['mota']:6.3f} {r['idf1']:6.3f} {r['hota']:6.3f} {r['deta']:6.3f} "
               f"{r['assa']:6.3f} {r['num_switches']:5d} {r['num_false_positives']:6d} {r['num_misses']:6d} {r['frames_per_s']:6.1f}")
+    return rows
+
+
+SPEED_BANDS = (0.0, 0.5, 2.0, 4.0, 6.0, 12.0)  # m/s: standing, walking, jogging, running, sprinting
+
+
+def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, duration_s: float = 30.0, split: str = "val") -> list[dict]:
+    """Foot skating of the simulator's body motion against the motion capture it is built from.
+
+    The lower foot's ground speed (sim.animate.foot_skate) per band of the pelvis's speed: for the
+    library clips as captured (the floor: a planted foot does not move, running has flight
+    phases), and for a session's players (`plan` of a `sportcap simulate` config)."""
+    from sportcap.body.lbs import batch_rodrigues, posed_joints
+    from sportcap.body.skeleton import PARENTS
+    from sportcap.sim.animate import foot_skate, select_clips
+    from sportcap.sim.session import SimConfig, load_motions, plan, split_clips
+    from sportcap.sim.venue import load_venue
+
+    torch.set_num_threads(1)
+    model = load_body_model()
+
+    def skate(global_orient, body_pose, transl, betas, dt):  # N x T x ... -> (N x T skate, N x T pelvis speed)
+        N, T = transl.shape[:2]
+        R = batch_rodrigues(torch.as_tensor(np.concatenate([global_orient, body_pose], -1).reshape(-1, 3), dtype=torch.float64))
+        with torch.no_grad():
+            rest = model.rest_joints(torch.as_tensor(betas, dtype=torch.float32)).double()
+            J = posed_joints(R.reshape(N, T, 24, 3, 3), rest, torch.as_tensor(PARENTS)).numpy() + transl[:, :, None]
+        return foot_skate(J, dt), np.linalg.norm(np.gradient(transl[..., :2], dt, axis=1), axis=-1)
+
+    cfg = SimConfig(players=players, duration_s=duration_s, seed=seed, scenario=scenario, motion_split=split,
+                    venue="basketball" if scenario == "basketball" else "football",
+                    sensors="basketball-2x-os1-64" if scenario == "basketball" else "football-4x-os1-128")
+    venue = load_venue(cfg.venue)
+    native = [skate(c.global_orient[None], c.body_pose[None], c.transl[None], c.betas[None], 1.0 / c.fps)
+              for c in select_clips(split_clips(load_motions(cfg.motions), split), venue.sport)]
+    n_skate, n_speed = (np.concatenate([x[i][0] for x in native]) for i in (0, 1))
+    motion, _ = plan(cfg, venue, model)
+    s_skate, s_speed = skate(motion.global_orient, motion.body_pose, motion.transl, motion.betas, 1.0 / cfg.sim_rate_hz)
+    rows = []
+    print(f"lower foot's ground speed, median m/s: {split} clips as captured against a {scenario} session "
+          f"({players} players, {duration_s:g} s, seed {seed})")
+    print(f"{'pelvis m/s':>11s} {'clip frames':>12s} {'captured':>9s} {'session frames':>15s} {'simulated':>10s}")
+    for lo, hi in zip(SPEED_BANDS[:-1], SPEED_BANDS[1:]):
+        a, b = (n_speed >= lo) & (n_speed < hi), (s_speed >= lo) & (s_speed < hi)
+        row = {"band": f"{lo:g}-{hi:g}", "clip_frames": int(a.sum()), "captured": float(np.median(n_skate[a])) if a.any() else None,
+               "session_frames": int(b.sum()), "simulated": float(np.median(s_skate[b])) if b.any() else None}
+        rows.append(row)
+        f = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
+        print(f"{row['band']:>11s} {row['clip_frames']:12d} {f(row['captured']):>9s} {row['session_frames']:15d} {f(row['simulated']):>10s}")
     return rows
 
 

@@ -154,6 +154,13 @@ def _bench_pose(args) -> int:
     return 0
 
 
+def _bench_motion(args) -> int:
+    from sportcap.bench import bench_motion
+
+    bench_motion(seed=args.seed, scenario=args.scenario, players=args.players, duration_s=args.duration, split=args.split)
+    return 0
+
+
 def _bench_samples(args) -> int:
     from sportcap.bench import bench_samples
 
@@ -303,6 +310,13 @@ def build_parser() -> argparse.ArgumentParser:
     bs = b.add_parser("samples", help="Sparkle training samples per second (in-process and 2 workers)")
     bs.add_argument("--seconds", type=float, default=20.0, help="time per measurement (default 20)")
     bs.set_defaults(func=_bench_samples)
+    bm = b.add_parser("motion", help="foot skating of the simulator's body motion against the captured clips")
+    bm.add_argument("--seed", type=int, default=201, help="session seed (default 201)")
+    bm.add_argument("--scenario", default="open", choices=("open", "corner", "basketball"), help="kind of play (default open)")
+    bm.add_argument("--players", type=int, default=22, help="players (default 22)")
+    bm.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
+    bm.add_argument("--split", default="val", choices=("train", "val"), help="motion split (default val)")
+    bm.set_defaults(func=_bench_motion)
     bp = b.add_parser("pose", help="Sparkle inference speed per model config (cpu, paper) on the CPU and any GPU")
     bp.add_argument("--players", type=int, default=22, help="windows in the batch (default 22)")
     bp.add_argument("--configs", nargs="+", default=["cpu", "paper"], help="model configs (default: cpu paper)")

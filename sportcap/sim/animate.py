@@ -1,10 +1,22 @@
-"""Body motion for a trajectory: library clips chosen by speed and tag, time-warped and blended.
+"""Body motion for a trajectory: library clips chosen by speed and pose, time-warped and blended.
 
-For each player the clip playing is one whose own root speed is near the player's speed; its
-playback rate is the ratio of the two, so strides match the ground covered and the feet do not
-slide. The clip's facing is replaced by the player's heading, its horizontal root path by the
-trajectory, and its pelvis height is scaled to the player's leg length. Clip changes cross-fade
-over 0.3 s (slerp per joint). Standing players play low-speed clips at their own pace.
+Each clip's root motion is split into a smooth path (its pelvis position and facing, low-passed
+over about a stride) and what rides on it: the pelvis's sway about the path and its yaw about the
+path's heading, which a planted foot needs to stay planted. Playback puts the path on the player's
+trajectory and keeps the rest, so the stance foot stays where it was put down:
+
+1. The clip playing is one whose path speed is near the player's speed; its playback rate is the
+   ratio of the two (within 0.6-1.8), so strides match the ground covered.
+2. A moving player's path heading is his direction of travel minus the clip's own travel
+   direction relative to its facing: a clip stepping sideways or backwards is played stepping
+   sideways or backwards, not walking one way and facing another. A standing player faces his
+   trajectory's heading (the play). Either way the heading turns at most 6 rad/s.
+3. A new clip starts at the frame whose feet (ankles and toes about the pelvis, and their motion
+   over 0.1 s) are nearest the current pose's, among the few clips nearest in speed (motion
+   matching), and cross-fades in over 0.3 s (slerp per joint, sway and travel blended too).
+4. The pelvis height is scaled to the player's leg length.
+
+`foot_skate` measures the result: how fast the lower foot moves over the ground.
 """
 
 from __future__ import annotations
@@ -12,26 +24,41 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
+from sportcap.body.lbs import batch_rodrigues, posed_joints
+from sportcap.body.skeleton import PARENTS
 from sportcap.motion.library import MotionClip
 from sportcap.sim.play import Trajectories
 
 LOCOMOTION_TAGS = {"walk", "run_jog", "turn", "stop_start", "basketball", "soccer_kick", "stand_idle"}
+FEET = (7, 8, 10, 11)  # ankles and toes: the joints motion matching compares
+HEAD = 15
 _BLEND_S = 0.3
+_PATH_SIGMA_S = 0.25  # Gaussian low-pass of the root path: about one stride (0.7-1.1 s) wide
 _MIN_RATE, _MAX_RATE = 0.6, 1.8
+_MOVING = 0.5  # m/s: below, a player stands and faces the play's heading
+_TURN_RATE = 6.0  # rad/s, as the play's heading
+_CANDIDATES = 5  # clips nearest in speed that motion matching searches
+_LEFT_S = 1.0  # a clip matched into must have this long left
 
 
 @dataclass(frozen=True)
 class ClipFeatures:
-    """Per library clip: local pose with the facing removed, speed and height per frame."""
+    """Per library clip frame (T): the pose on the clip's smooth path, and what playback needs."""
 
     clip: MotionClip
-    local_rot: np.ndarray  # T x 24 x 4 quaternions (x, y, z, w); joint 0 with yaw removed
-    speed: np.ndarray  # T horizontal root speed (m/s, smoothed over 0.5 s)
+    local_rot: np.ndarray  # T x 24 x 4 quaternions (x, y, z, w); joint 0 relative to the path's heading
+    sway: np.ndarray  # T x 2 pelvis offset from the path, in the path's frame (x forward, y left)
+    travel: np.ndarray  # T path direction of travel relative to the path's heading (rad)
+    speed: np.ndarray  # T path speed (m/s)
     pelvis_z: np.ndarray  # T pelvis height above the ground
+    feet: np.ndarray  # T x 24 motion-matching feature: FEET about the pelvis, path frame, and their 0.1 s change
     leg: float  # standing pelvis height of the clip's body
     median_speed: float
+    upright: bool  # the head above the pelvis in every frame (no handstands or rolls in play)
 
 
 @dataclass(frozen=True)
@@ -53,17 +80,32 @@ def facing_yaw(global_orient: np.ndarray) -> np.ndarray:
     return np.arctan2(f[:, 1], f[:, 0])
 
 
-def clip_features(clip: MotionClip, leg: float) -> ClipFeatures:
-    """Precompute what selection and playback need; leg: the clip body's standing pelvis height."""
-    yaw = facing_yaw(clip.global_orient)
-    g = Rotation.from_rotvec([0, 0, 1.0] * (-yaw[:, None])) * Rotation.from_rotvec(clip.global_orient)
+def clip_features(clip: MotionClip, leg: float, rest_joints: np.ndarray) -> ClipFeatures:
+    """Precompute what selection and playback need; leg: the clip body's standing pelvis height,
+    rest_joints: its 24 x 3 rest joints (body frame), for the feet's positions."""
+    sigma = max(_PATH_SIGMA_S * clip.fps, 1e-3)
+    yaw = np.unwrap(facing_yaw(clip.global_orient))
+    path_yaw = gaussian_filter1d(yaw, sigma, mode="nearest")
+    path = gaussian_filter1d(clip.transl[:, :2], sigma, axis=0, mode="nearest")
+    vel = np.gradient(path, 1.0 / clip.fps, axis=0) if clip.frames > 1 else np.zeros((1, 2))
+    speed = np.linalg.norm(vel, axis=1)
+    travel = np.where(speed > 0.2, _wrap(np.arctan2(vel[:, 1], vel[:, 0]) - path_yaw), 0.0)
+    c, s = np.cos(path_yaw), np.sin(path_yaw)
+    d = clip.transl[:, :2] - path
+    sway = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+    unturn = Rotation.from_rotvec([0, 0, 1.0] * (-path_yaw[:, None]))
     rot = Rotation.from_rotvec(clip.pose().reshape(-1, 3)).as_quat().reshape(clip.frames, 24, 4)
-    rot[:, 0] = g.as_quat()
-    vel = np.gradient(clip.transl[:, :2], 1.0 / clip.fps, axis=0) if clip.frames > 1 else np.zeros((1, 2))
-    k = max(1, int(clip.fps * 0.5))
-    speed = np.convolve(np.linalg.norm(vel, axis=1), np.ones(k) / k, mode="same")
-    # transl is the pelvis position (the default body's rest pelvis is at the origin)
-    return ClipFeatures(clip, rot, speed, clip.transl[:, 2], leg, float(np.median(speed)))
+    rot[:, 0] = (unturn * Rotation.from_rotvec(clip.global_orient)).as_quat()
+    # feet about the pelvis in the path frame (joints from the yaw-free root and the body pose)
+    R = batch_rodrigues(torch.as_tensor(Rotation.from_quat(rot.reshape(-1, 4)).as_rotvec(), dtype=torch.float64))
+    with torch.no_grad():
+        posed = posed_joints(R.reshape(1, clip.frames, 24, 3, 3), torch.as_tensor(rest_joints, dtype=torch.float64)[None],
+                             torch.as_tensor(PARENTS))[0].numpy()
+    j = posed[:, list(FEET)].reshape(clip.frames, -1)
+    k = max(1, int(round(0.1 * clip.fps)))
+    feet = np.concatenate([j, j - j[np.maximum(np.arange(clip.frames) - k, 0)]], 1)
+    upright = bool((posed[:, HEAD, 2] > 0).all())
+    return ClipFeatures(clip, rot, sway, travel, speed, clip.transl[:, 2], feet, leg, float(np.median(speed)), upright)
 
 
 def select_clips(clips: list[MotionClip], sport: str) -> list[MotionClip]:
@@ -74,64 +116,126 @@ def select_clips(clips: list[MotionClip], sport: str) -> list[MotionClip]:
 
 
 def animate(traj: Trajectories, feats: list[ClipFeatures], betas: np.ndarray, legs: np.ndarray, seed: int) -> BodyMotion:
-    """Body motion for every player of `traj` (legs: P standing pelvis heights)."""
+    """Body motion for every player of `traj` (legs: P standing pelvis heights), from the upright
+    clips of feats (all of them if none is)."""
     rng = np.random.default_rng(seed)
+    feats = [f for f in feats if f.upright] or feats
     P, S = traj.position.shape[:2]
     dt = float(traj.times[1] - traj.times[0]) if S > 1 else 0.02
-    speed = np.linalg.norm(traj.velocity, axis=-1)
+    vel = traj.velocity
+    speed = np.linalg.norm(vel, axis=-1)
+    direction = np.arctan2(vel[..., 1], vel[..., 0])
     speeds = np.array([f.median_speed for f in feats])
     out_q = np.zeros((P, S, 24, 4))
-    out_z = np.zeros((P, S))
+    out_xyz = np.zeros((P, S, 3))
+    out_yaw = np.zeros((P, S))
     for p in range(P):
         cur, phase = None, 0.0
-        prev_q = None
+        old, old_phase = None, 0.0  # the clip fading out, played on alongside
         blend_left = 0.0
+        heading = float(traj.heading[p, 0])
         for s in range(S):
             v = speed[p, s]
             if cur is None or phase >= len(feats[cur].speed) - 1 or _mismatch(v, feats[cur].speed[int(phase)]):
-                nxt = _pick(v, speeds, rng)
-                if cur is not None:
-                    prev_q, blend_left = out_q[p, s - 1], _BLEND_S
-                cur = nxt
-                phase = float(rng.integers(0, max(1, len(feats[cur].speed) // 2)))
+                if cur is None:
+                    cur = _pick(v, speeds, rng)
+                    phase = float(rng.integers(0, max(1, len(feats[cur].speed) // 2)))
+                else:
+                    old, old_phase, blend_left = cur, min(phase, len(feats[cur].speed) - 1), _BLEND_S
+                    cur, phase = _match(feats, v, speeds, feats[cur].feet[min(int(phase), len(feats[cur].speed) - 1)], rng)
             f = feats[cur]
-            q, z = _sample(f, phase)
-            if blend_left > 0 and prev_q is not None:
+            q, z, sway, travel = _sample(f, phase)
+            if blend_left > 0:
                 w = blend_left / _BLEND_S
-                q = _slerp(q, prev_q, w)
+                q0, z0, sway0, travel0 = _sample(feats[old], old_phase)
+                q, z = _slerp(q, q0, w), (1 - w) * z + w * z0 * f.leg / feats[old].leg
+                sway, travel = (1 - w) * sway + w * sway0, travel + w * _wrap(travel0 - travel)
+                old_phase = min(old_phase + _rate(v, feats[old], old_phase) * dt * feats[old].clip.fps, len(feats[old].speed) - 1)
                 blend_left -= dt
-            out_q[p, s] = q
-            out_z[p, s] = z * legs[p] / f.leg
-            clip_v = f.speed[int(phase)]
-            rate = np.clip(v / clip_v, _MIN_RATE, _MAX_RATE) if v > 0.5 and clip_v > 0.3 else 1.0
-            phase += rate * dt * f.clip.fps
-    # facing: the player's heading applied to the yaw-free root rotation
-    root = Rotation.from_rotvec(np.concatenate([np.zeros((P * S, 2)), traj.heading.reshape(-1, 1)], 1))
+            target = direction[p, s] - travel if v > _MOVING else traj.heading[p, s]
+            heading += float(np.clip(_wrap(target - heading), -_TURN_RATE * dt, _TURN_RATE * dt))
+            c, sn = np.cos(heading), np.sin(heading)
+            out_q[p, s], out_yaw[p, s] = q, heading
+            out_xyz[p, s] = [traj.position[p, s, 0] + c * sway[0] - sn * sway[1],
+                             traj.position[p, s, 1] + sn * sway[0] + c * sway[1], z * legs[p] / f.leg]
+            phase += _rate(v, f, phase) * dt * f.clip.fps
+    root = Rotation.from_rotvec(np.concatenate([np.zeros((P * S, 2)), out_yaw.reshape(-1, 1)], 1))
     go = (root * Rotation.from_quat(out_q[:, :, 0].reshape(-1, 4))).as_rotvec().reshape(P, S, 3)
     bp = Rotation.from_quat(out_q[:, :, 1:].reshape(-1, 4)).as_rotvec().reshape(P, S, 69)
-    transl = np.concatenate([traj.position, out_z[..., None]], axis=-1)
-    return BodyMotion(go, bp, transl, betas)
+    return BodyMotion(go, bp, out_xyz, betas)
 
 
-def _mismatch(v: float, clip_v: float) -> bool:
-    """True when the clip can no longer match the player's speed by time-warping."""
-    if v < 0.5:
-        return clip_v > 1.2
-    return not (_MIN_RATE * 0.9 <= v / max(clip_v, 0.3) <= _MAX_RATE * 1.1)
+def foot_skate(joints: np.ndarray, dt: float) -> np.ndarray:
+    """Horizontal speed (m/s) of the lower toe joint: ... x T x 24 x 3 joints (Z up) -> ... x T.
+
+    In recorded motion the lower foot is nearly always the planted one, so this is near 0 for a
+    walk (the CMU clips: about 0.1 m/s) and grows with every foot that slides."""
+    feet = joints[..., [10, 11], :]
+    v = np.linalg.norm(np.gradient(feet[..., :2], dt, axis=-3), axis=-1)  # ... T x 2
+    low = feet[..., 2].argmin(-1)
+    return np.take_along_axis(v, low[..., None], -1)[..., 0]
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _mismatch(v: float, clip_v):
+    """True where the clip (speed clip_v, a number or an array) can no longer match the player's
+    speed v by time-warping."""
+    if v < _MOVING:
+        return np.asarray(clip_v) > v + 0.4  # a standing player's clip barely travels
+    ratio = v / np.maximum(clip_v, 0.3)
+    return (ratio < _MIN_RATE * 0.9) | (ratio > _MAX_RATE * 1.1)
+
+
+def _rate(v: float, f: ClipFeatures, phase: float) -> float:
+    """Playback rate of clip f at a frame for a player moving at v: strides cover his ground."""
+    clip_v = f.speed[int(phase)]
+    return float(np.clip(v / clip_v, _MIN_RATE, _MAX_RATE)) if v > _MOVING and clip_v > 0.3 else 1.0
+
+
+def _nearest(v: float, speeds: np.ndarray) -> np.ndarray:
+    """Clip indices by how near their median speed is to v (relative, so slow speeds count)."""
+    return np.argsort(np.abs(np.log((speeds + 0.3) / (v + 0.3))), kind="stable")
 
 
 def _pick(v: float, speeds: np.ndarray, rng) -> int:
     """A random clip among the few whose speed is closest to v."""
-    order = np.argsort(np.abs(np.log((speeds + 0.3) / (v + 0.3))))
-    return int(rng.choice(order[: min(5, len(order))]))
+    order = _nearest(v, speeds)
+    return int(rng.choice(order[: min(_CANDIDATES, len(order))]))
 
 
-def _sample(f: ClipFeatures, phase: float) -> tuple[np.ndarray, float]:
-    """24 x 4 quaternions and pelvis height at a fractional frame (slerp between neighbours)."""
+def _match(feats: list[ClipFeatures], v: float, speeds: np.ndarray, pose: np.ndarray, rng) -> tuple[int, float]:
+    """(clip, frame) to go on from a pose (a ClipFeatures.feet row): among the clips nearest in
+    speed, the frame with the nearest feet whose speed fits v and that has a second left."""
+    best, best_cost = None, np.inf
+    for c in _nearest(v, speeds)[:_CANDIDATES]:
+        f = feats[c]
+        n = len(f.speed) - int(_LEFT_S * f.clip.fps)
+        if n < 1:
+            continue
+        ok = ~_mismatch(v, f.speed[:n])
+        if not ok.any():
+            continue
+        cost = np.where(ok, ((f.feet[:n] - pose) ** 2).sum(1), np.inf)
+        i = int(cost.argmin())
+        if cost[i] < best_cost:
+            best, best_cost = (int(c), float(i)), cost[i]
+    if best is None:  # nothing fits: a random clip near in speed, as at the start
+        c = _pick(v, speeds, rng)
+        return c, float(rng.integers(0, max(1, len(feats[c].speed) // 2)))
+    return best
+
+
+def _sample(f: ClipFeatures, phase: float) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """24 x 4 quaternions, pelvis height, sway (2,) and travel at a fractional frame."""
     i = int(phase)
     j = min(i + 1, len(f.speed) - 1)
     w = phase - i
-    return _slerp(f.local_rot[i], f.local_rot[j], w), (1 - w) * f.pelvis_z[i] + w * f.pelvis_z[j]
+    travel = f.travel[i] + w * _wrap(f.travel[j] - f.travel[i])
+    return (_slerp(f.local_rot[i], f.local_rot[j], w), (1 - w) * f.pelvis_z[i] + w * f.pelvis_z[j],
+            (1 - w) * f.sway[i] + w * f.sway[j], travel)
 
 
 def _slerp(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:

@@ -35,6 +35,9 @@ from sportcap.sim.venue import Venue, load_venue
 BODY_REFLECTIVITY = 0.45  # skin and kit, diffuse
 
 
+SIMULATOR_VERSION = 2  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted)
+
+
 @dataclass(frozen=True)
 class SimConfig:
     venue: str = "football"
@@ -103,8 +106,11 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
     )
     clips = select_clips(split_clips(load_motions(cfg.motions), cfg.motion_split), venue.sport)
     clips = clips + [library.mirror(c) for c in clips if not c.mirrored]
-    legs_clip = _legs(model, np.stack([c.betas for c in clips]))
-    feats = [clip_features(c, leg) for c, leg in zip(clips, legs_clip)]
+    clip_betas = torch.as_tensor(np.stack([c.betas for c in clips]), dtype=torch.float32)
+    legs_clip = _legs(model, clip_betas.numpy())
+    with torch.no_grad():
+        rest = model.rest_joints(clip_betas).double().numpy()
+    feats = [clip_features(c, leg, r) for c, leg, r in zip(clips, legs_clip, rest)]
     betas = np.clip(rng.normal(0.0, 0.8, (cfg.players, model.num_betas)), -2.0, 2.5)
     motion = animate(traj, feats, betas, _legs(model, betas), cfg.seed + 1)
     return motion, traj.team
@@ -290,6 +296,15 @@ def _write_ground_truth(out: Path, cfg: SimConfig, motion: BodyMotion, team, joi
     return {"gt": str(_atomic(out / "gt.npz", npz)), "gt_tracks": str(_atomic(out / "gt_tracks.txt", mot))}
 
 
+def is_current(folder: str | os.PathLike) -> bool:
+    """Whether the session in folder was simulated by this simulator version (scene.json says)."""
+    try:
+        scene = json.loads((Path(folder) / "scene.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (Path(folder) / "gt.npz").is_file() and scene.get("versions", {}).get("simulator") == SIMULATOR_VERSION
+
+
 def _write_scene(out: Path, cfg: SimConfig, model: BodyModel, n_frames: int, rig: list[Sensor]) -> Path:
     import warp
 
@@ -299,7 +314,7 @@ def _write_scene(out: Path, cfg: SimConfig, model: BodyModel, n_frames: int, rig
         "config": asdict(cfg),
         "frames": n_frames,
         "versions": {
-            "sportcap": sportcap.__version__, "python": platform.python_version(), "numpy": np.__version__,
+            "simulator": SIMULATOR_VERSION, "sportcap": sportcap.__version__, "python": platform.python_version(), "numpy": np.__version__,
             "torch": torch.__version__, "warp": warp.__version__,
         },
         "body_model": model.data.meta,
