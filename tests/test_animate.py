@@ -9,7 +9,13 @@ from sportcap.body.lbs import batch_rodrigues, posed_joints
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import PARENTS
 from sportcap.motion import library
-from sportcap.sim.animate import animate, clip_features, facing_yaw, foot_skate, select_clips
+from sportcap.sim.animate import (
+    animate,
+    clip_features,
+    facing_yaw,
+    foot_skate,
+    select_clips,
+)
 from sportcap.sim.play import Trajectories
 
 RATE = 50.0

@@ -102,7 +102,7 @@ def clip_features(clip: MotionClip, leg: float, rest_joints: np.ndarray) -> Clip
         posed = posed_joints(R.reshape(1, clip.frames, 24, 3, 3), torch.as_tensor(rest_joints, dtype=torch.float64)[None],
                              torch.as_tensor(PARENTS))[0].numpy()
     j = posed[:, list(FEET)].reshape(clip.frames, -1)
-    k = max(1, int(round(0.1 * clip.fps)))
+    k = max(1, round(0.1 * clip.fps))
     feet = np.concatenate([j, j - j[np.maximum(np.arange(clip.frames) - k, 0)]], 1)
     upright = bool((posed[:, HEAD, 2] > 0).all())
     return ClipFeatures(clip, rot, sway, travel, speed, clip.transl[:, 2], feet, leg, float(np.median(speed)), upright)
