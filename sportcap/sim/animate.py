@@ -67,7 +67,7 @@ class BodyMotion:
 
     global_orient: np.ndarray  # P x S x 3
     body_pose: np.ndarray  # P x S x 69
-    transl: np.ndarray  # P x S x 3 (pelvis position minus the rest pelvis)
+    transl: np.ndarray  # P x S x 3 pelvis position (gt.npz holds the SMPL transl: this minus the rest pelvis)
     betas: np.ndarray  # P x 10
 
 
