@@ -188,3 +188,18 @@ def test_rerun_opens_the_session(session, tmp_path):
     text = stats.stdout + stats.stderr
     for sensor in ("os1_west", "os1_north", "os1_east", "os1_south"):
         assert f"/lidar/{sensor}/points" in text
+
+
+def test_a_session_knows_its_simulator_version(session, tmp_path):
+    from sportcap.sim.session import SIMULATOR_VERSION, is_current
+
+    out, _ = session
+    assert is_current(out)
+    scene = json.loads((out / "scene.json").read_text())
+    assert scene["versions"]["simulator"] == SIMULATOR_VERSION
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    (stale / "gt.npz").write_bytes((out / "gt.npz").read_bytes())
+    scene["versions"].pop("simulator")  # written before versions were recorded: bench tracking simulates it again
+    (stale / "scene.json").write_text(json.dumps(scene))
+    assert not is_current(stale) and not is_current(tmp_path / "nothing")
