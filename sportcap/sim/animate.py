@@ -1,19 +1,22 @@
 """Body motion for a trajectory: library clips chosen by speed and pose, time-warped and blended.
 
-Each clip's root motion is split into a smooth path (its pelvis position and facing, low-passed
-over about a stride) and what rides on it: the pelvis's sway about the path and its yaw about the
+Each clip's root motion is split into a smooth path (its pelvis position and facing, a quadratic
+fitted over each stride-long window) and what rides on it (at most 0.15 m): the pelvis's sway about the path and its yaw about the
 path's heading, which a planted foot needs to stay planted. Playback puts the path on the player's
 trajectory and keeps the rest, so the stance foot stays where it was put down:
 
 1. The clip playing is one whose path speed is near the player's speed; its playback rate is the
-   ratio of the two (within 0.6-1.8), so strides match the ground covered.
+   ratio of the two (within 0.6-1.8), so strides match the ground covered. A player faster than
+   any clip can be played keeps his clip to its end (the library's fastest held-out clip runs
+   3.2 m/s: a sprinter's feet slide).
 2. A moving player's path heading is his direction of travel minus the clip's own travel
    direction relative to its facing: a clip stepping sideways or backwards is played stepping
    sideways or backwards, not walking one way and facing another. A standing player faces his
    trajectory's heading (the play). Either way the heading turns at most 6 rad/s.
 3. A new clip starts at the frame whose feet (ankles and toes about the pelvis, and their motion
-   over 0.1 s) are nearest the current pose's, among the few clips nearest in speed (motion
-   matching), and cross-fades in over 0.3 s (slerp per joint, sway and travel blended too).
+   over 0.1 s) are nearest the current pose's, among the few clips nearest in speed with a second
+   left (motion matching), and cross-fades in over 0.3 s while the old clip plays on (slerp per
+   joint, sway and travel blended too).
 4. The pelvis height is scaled to the player's leg length.
 
 `foot_skate` measures the result: how fast the lower foot moves over the ground.
@@ -25,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from scipy.ndimage import gaussian_filter1d
+from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation
 
 from sportcap.body.lbs import batch_rodrigues, posed_joints
@@ -37,7 +40,8 @@ LOCOMOTION_TAGS = {"walk", "run_jog", "turn", "stop_start", "basketball", "socce
 FEET = (7, 8, 10, 11)  # ankles and toes: the joints motion matching compares
 HEAD = 15
 _BLEND_S = 0.3
-_PATH_SIGMA_S = 0.25  # Gaussian low-pass of the root path: about one stride (0.7-1.1 s) wide
+_PATH_WINDOW_S = 0.8  # the root path's low-pass: about one stride (0.7-1.1 s)
+_MAX_SWAY_M = 0.15
 _MIN_RATE, _MAX_RATE = 0.6, 1.8
 _MOVING = 0.5  # m/s: below, a player stands and faces the play's heading
 _TURN_RATE = 6.0  # rad/s, as the play's heading
@@ -83,16 +87,15 @@ def facing_yaw(global_orient: np.ndarray) -> np.ndarray:
 def clip_features(clip: MotionClip, leg: float, rest_joints: np.ndarray) -> ClipFeatures:
     """Precompute what selection and playback need; leg: the clip body's standing pelvis height,
     rest_joints: its 24 x 3 rest joints (body frame), for the feet's positions."""
-    sigma = max(_PATH_SIGMA_S * clip.fps, 1e-3)
     yaw = np.unwrap(facing_yaw(clip.global_orient))
-    path_yaw = gaussian_filter1d(yaw, sigma, mode="nearest")
-    path = gaussian_filter1d(clip.transl[:, :2], sigma, axis=0, mode="nearest")
+    path_yaw, path = _path(yaw, clip.fps), _path(clip.transl[:, :2], clip.fps)
     vel = np.gradient(path, 1.0 / clip.fps, axis=0) if clip.frames > 1 else np.zeros((1, 2))
     speed = np.linalg.norm(vel, axis=1)
     travel = np.where(speed > 0.2, _wrap(np.arctan2(vel[:, 1], vel[:, 0]) - path_yaw), 0.0)
     c, s = np.cos(path_yaw), np.sin(path_yaw)
     d = clip.transl[:, :2] - path
     sway = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], 1)
+    sway *= np.minimum(1.0, _MAX_SWAY_M / np.maximum(np.linalg.norm(sway, axis=1, keepdims=True), 1e-9))
     unturn = Rotation.from_rotvec([0, 0, 1.0] * (-path_yaw[:, None]))
     rot = Rotation.from_rotvec(clip.pose().reshape(-1, 3)).as_quat().reshape(clip.frames, 24, 4)
     rot[:, 0] = (unturn * Rotation.from_rotvec(clip.global_orient)).as_quat()
@@ -106,6 +109,16 @@ def clip_features(clip: MotionClip, leg: float, rest_joints: np.ndarray) -> Clip
     feet = np.concatenate([j, j - j[np.maximum(np.arange(clip.frames) - k, 0)]], 1)
     upright = bool((posed[:, HEAD, 2] > 0).all())
     return ClipFeatures(clip, rot, sway, travel, speed, clip.transl[:, 2], feet, leg, float(np.median(speed)), upright)
+
+
+def _path(x: np.ndarray, fps: float) -> np.ndarray:
+    """The smooth path under T x ... samples: a quadratic fitted over each stride-long window
+    (Savitzky-Golay), which follows a start, a stop or a turn (a low-pass filter lags them, and
+    the lag showed as sway of up to 0.4 m) and leaves the within-stride sway out."""
+    n = min(len(x), int(_PATH_WINDOW_S * fps)) // 2 * 2 + 1
+    if n > len(x):
+        n -= 2
+    return savgol_filter(x, n, 2, axis=0, mode="interp") if n > 3 else np.repeat(x.mean(0, keepdims=True), len(x), 0)
 
 
 def select_clips(clips: list[MotionClip], sport: str) -> list[MotionClip]:
@@ -136,13 +149,19 @@ def animate(traj: Trajectories, feats: list[ClipFeatures], betas: np.ndarray, le
         heading = float(traj.heading[p, 0])
         for s in range(S):
             v = speed[p, s]
-            if cur is None or phase >= len(feats[cur].speed) - 1 or _mismatch(v, feats[cur].speed[int(phase)]):
-                if cur is None:
-                    cur = _pick(v, speeds, rng)
-                    phase = float(rng.integers(0, max(1, len(feats[cur].speed) // 2)))
-                else:
+            if cur is None:
+                cur = _pick(v, speeds, rng)
+                phase = float(rng.integers(0, max(1, len(feats[cur].speed) // 2)))
+            ended = phase >= len(feats[cur].speed) - 1
+            if ended or _mismatch(v, feats[cur].speed[int(phase)]):
+                # a sprinter faster than any clip can be played keeps his clip until it ends
+                nxt = _match(feats, v, speeds, feats[cur].feet[min(int(phase), len(feats[cur].speed) - 1)], fit=not ended)
+                if nxt is None and ended:  # only clips shorter than _LEFT_S near this speed
+                    c = _pick(v, speeds, rng)
+                    nxt = c, float(rng.integers(0, max(1, len(feats[c].speed) // 2)))
+                if nxt is not None:
                     old, old_phase, blend_left = cur, min(phase, len(feats[cur].speed) - 1), _BLEND_S
-                    cur, phase = _match(feats, v, speeds, feats[cur].feet[min(int(phase), len(feats[cur].speed) - 1)], rng)
+                    cur, phase = nxt
             f = feats[cur]
             q, z, sway, travel = _sample(f, phase)
             if blend_left > 0:
@@ -206,25 +225,23 @@ def _pick(v: float, speeds: np.ndarray, rng) -> int:
     return int(rng.choice(order[: min(_CANDIDATES, len(order))]))
 
 
-def _match(feats: list[ClipFeatures], v: float, speeds: np.ndarray, pose: np.ndarray, rng) -> tuple[int, float]:
+def _match(feats: list[ClipFeatures], v: float, speeds: np.ndarray, pose: np.ndarray, fit: bool = True) -> tuple[int, float] | None:
     """(clip, frame) to go on from a pose (a ClipFeatures.feet row): among the clips nearest in
-    speed, the frame with the nearest feet whose speed fits v and that has a second left."""
+    speed, the frame with the nearest feet that has _LEFT_S left and, with fit, whose speed v can
+    be played at; None if there is no such frame."""
     best, best_cost = None, np.inf
     for c in _nearest(v, speeds)[:_CANDIDATES]:
         f = feats[c]
         n = len(f.speed) - int(_LEFT_S * f.clip.fps)
         if n < 1:
             continue
-        ok = ~_mismatch(v, f.speed[:n])
+        ok = ~_mismatch(v, f.speed[:n]) if fit else np.ones(n, bool)
         if not ok.any():
             continue
         cost = np.where(ok, ((f.feet[:n] - pose) ** 2).sum(1), np.inf)
         i = int(cost.argmin())
         if cost[i] < best_cost:
             best, best_cost = (int(c), float(i)), cost[i]
-    if best is None:  # nothing fits: a random clip near in speed, as at the start
-        c = _pick(v, speeds, rng)
-        return c, float(rng.integers(0, max(1, len(feats[c].speed) // 2)))
     return best
 
 
