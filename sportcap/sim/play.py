@@ -23,7 +23,8 @@ TEAM_REFEREE = 2
 
 @dataclass(frozen=True)
 class Trajectories:
-    """times: S seconds; position: P x S x 2; heading: P x S yaw (rad, facing); team: P."""
+    """times: S seconds; position: P x S x 2; heading: P x S yaw (rad) a player faces when he
+    stands (moving, his direction of travel and the clip playing decide: sim.animate); team: P."""
 
     times: np.ndarray
     position: np.ndarray
