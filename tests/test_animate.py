@@ -113,3 +113,15 @@ def test_a_clip_stepping_backwards_is_played_stepping_backwards(model, walk):
     facing = facing_yaw(m.global_orient[0, int(RATE):])  # after the first second's turn
     assert np.median(np.abs(np.angle(np.exp(1j * (facing - np.pi))))) < np.radians(20)
     assert np.median(skate[int(RATE):]) < np.median(_native_skate(model, back)) + 0.1
+
+
+def test_a_start_is_path_not_sway(model, walk):
+    # the walk's pelvis accelerating at 3 m/s^2 along x: the path follows it, no sway is left over
+    # (a Gaussian low-pass of the path lagged it by a sigma^2 / 2 = 9 cm here, and up to 0.4 m in
+    # a quick stop, a 30 m/s^2 jolt in the ground truth)
+    t = np.arange(walk.frames) / walk.fps
+    transl = walk.transl.copy()
+    transl[:, 0], transl[:, 1] = 1.5 * t**2, 0.2 * t
+    f = _features(model, [library.MotionClip(**{**walk.__dict__, "transl": transl})])[0]
+    assert np.abs(f.sway).max() < 1e-6
+    np.testing.assert_allclose(f.speed[1:-1], np.hypot(3.0 * t, 0.2)[1:-1], rtol=0.02)
