@@ -140,8 +140,6 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     The lower foot's ground speed (sim.animate.foot_skate) per band of the pelvis's speed: for the
     library clips as captured (the floor: a planted foot does not move, running has flight
     phases), and for a session's players (`plan` of a `sportcap simulate` config)."""
-    from sportcap.body.lbs import batch_rodrigues, posed_joints
-    from sportcap.body.skeleton import PARENTS
     from sportcap.sim.animate import foot_skate, select_clips
     from sportcap.sim.session import SimConfig, load_motions, plan, split_clips
     from sportcap.sim.venue import load_venue
@@ -149,13 +147,11 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     torch.set_num_threads(1)
     model = load_body_model()
 
-    def skate(global_orient, body_pose, transl, betas, dt):  # N x T x ... -> (N x T skate, N x T pelvis speed)
-        N, T = transl.shape[:2]
-        R = batch_rodrigues(torch.as_tensor(np.concatenate([global_orient, body_pose], -1).reshape(-1, 3), dtype=torch.float64))
+    def skate(global_orient, body_pose, pelvis, betas, dt):  # N x T x ... -> (N x T skate, N x T pelvis speed)
+        f = lambda a: torch.as_tensor(a, dtype=torch.float64)
         with torch.no_grad():
-            rest = model.rest_joints(torch.as_tensor(betas, dtype=torch.float32)).double()
-            J = posed_joints(R.reshape(N, T, 24, 3, 3), rest, torch.as_tensor(PARENTS)).numpy() + transl[:, :, None]
-        return foot_skate(J, dt), np.linalg.norm(np.gradient(transl[..., :2], dt, axis=1), axis=-1)
+            J = model.posed_joints(f(global_orient), f(body_pose), f(betas), f(pelvis)).numpy()
+        return foot_skate(J, dt), np.linalg.norm(np.gradient(pelvis[..., :2], dt, axis=1), axis=-1)
 
     cfg = SimConfig(players=players, duration_s=duration_s, seed=seed, scenario=scenario, motion_split=split,
                     venue="basketball" if scenario == "basketball" else "football",
@@ -175,7 +171,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
         row = {"band": f"{lo:g}-{hi:g}", "clip_frames": int(a.sum()), "captured": float(np.median(n_skate[a])) if a.any() else None,
                "session_frames": int(b.sum()), "simulated": float(np.median(s_skate[b])) if b.any() else None}
         rows.append(row)
-        f = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
+        f = lambda v: "n/a" if v is None else f"{v:.3f}"
         print(f"{row['band']:>11s} {row['clip_frames']:12d} {f(row['captured']):>9s} {row['session_frames']:15d} {f(row['simulated']):>10s}")
     return rows
 
@@ -185,9 +181,9 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     """Sparkle inference (estimate: FPS, network, swing-twist, SMPL outputs) for one batch of
     `players` windows, per model config and device (the GPU too when there is one). Random weights:
     the cost does not depend on them. Person-frames/s = players x window / time."""
+    from sportcap.sim.config import find_config
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig
-    from sportcap.sim.config import find_config
 
     torch.set_num_threads(threads)
     body = load_body_model().data

@@ -5,18 +5,11 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from sportcap.body.lbs import batch_rodrigues, posed_joints
 from sportcap.body.model import load_body_model
-from sportcap.body.skeleton import PARENTS
 from sportcap.motion import library
-from sportcap.sim.animate import (
-    animate,
-    clip_features,
-    facing_yaw,
-    foot_skate,
-    select_clips,
-)
+from sportcap.sim.animate import animate, facing_yaw, foot_skate, select_clips
 from sportcap.sim.play import Trajectories
+from sportcap.sim.session import features
 
 RATE = 50.0
 
@@ -30,17 +23,14 @@ def model():
 def walk(model):
     """The built-in library's steadiest walk of 4 s or more (least spread of its path speed)."""
     clips = [c for c in library.read() if "walk" in c.tags and not c.mirrored and c.duration_s >= 4]
-    feats = _features(model, clips)
+    feats = features(model, clips)
     return min(zip(clips, feats), key=lambda cf: np.std(cf[1].speed) / cf[1].median_speed)[0]
 
 
-def _features(model, clips):
-    betas = torch.as_tensor(np.stack([c.betas for c in clips]), dtype=torch.float32)
+def _joints(model, global_orient, body_pose, betas, pelvis):
+    f = lambda a: torch.as_tensor(np.asarray(a), dtype=torch.float64)
     with torch.no_grad():
-        rest = model.rest_joints(betas).double().numpy()
-        v = model.rest_vertices(betas)
-    legs = (torch.as_tensor(rest[:, 0, 1]) - v[..., 1].min(1).values.double()).numpy()
-    return [clip_features(c, leg, r) for c, leg, r in zip(clips, legs, rest)]
+        return model.posed_joints(f(global_orient), f(body_pose), f(betas), f(pelvis)).numpy()
 
 
 def _play(model, feats, position, heading):
@@ -50,18 +40,12 @@ def _play(model, feats, position, heading):
     betas = np.zeros((1, 10))
     legs = np.array([feats[0].leg])
     m = animate(traj, feats, betas, legs, seed=0)
-    R = batch_rodrigues(torch.as_tensor(np.concatenate([m.global_orient, m.body_pose], -1).reshape(-1, 3), dtype=torch.float64))
-    with torch.no_grad():
-        rest = model.rest_joints(torch.zeros(1, 10)).double()
-        J = posed_joints(R.reshape(1, S, 24, 3, 3), rest, torch.as_tensor(PARENTS)).numpy() + m.transl[:, :, None]
+    J = _joints(model, m.global_orient, m.body_pose, betas, m.transl)
     return m, foot_skate(J, 1 / RATE)[0], J[0]
 
 
 def _native_skate(model, clip):
-    R = batch_rodrigues(torch.as_tensor(clip.pose().reshape(-1, 3), dtype=torch.float64))
-    with torch.no_grad():
-        rest = model.rest_joints(torch.as_tensor(clip.betas[None], dtype=torch.float32)).double()
-        J = posed_joints(R.reshape(1, clip.frames, 24, 3, 3), rest, torch.as_tensor(PARENTS)).numpy() + clip.transl[None, :, None]
+    J = _joints(model, clip.global_orient[None], clip.body_pose[None], clip.betas[None], clip.transl[None])
     return foot_skate(J, 1 / clip.fps)[0]
 
 
@@ -77,7 +61,7 @@ def test_foot_skate_is_the_lower_foots_ground_speed():
 
 
 def test_a_walk_played_at_its_own_speed_keeps_its_feet_planted(model, walk):
-    feats = _features(model, [walk])
+    feats = features(model, [walk])
     t = np.arange(int(8 * RATE)) / RATE
     v = feats[0].median_speed
     _, skate, _ = _play(model, feats, np.stack([v * t, 0 * t], 1), 0 * t)
@@ -87,7 +71,7 @@ def test_a_walk_played_at_its_own_speed_keeps_its_feet_planted(model, walk):
 
 
 def test_a_standing_player_does_not_walk_in_place(model):
-    feats = _features(model, select_clips(library.read(), "football"))
+    feats = features(model, select_clips(library.read(), "football"))
     S = int(10 * RATE)
     _, skate, _ = _play(model, feats, np.zeros((S, 2)), np.zeros(S))
     # now 0.25 m/s (the library's near-still clips are kicks and dance steps); before: 1.64, walks at full pace and handstands
@@ -95,7 +79,7 @@ def test_a_standing_player_does_not_walk_in_place(model):
 
 
 def test_play_uses_upright_clips_only(model):
-    feats = _features(model, select_clips(library.read(), "football"))
+    feats = features(model, select_clips(library.read(), "football"))
     down = [f.clip.name for f in feats if not f.upright]
     assert any(n.startswith("85_05") for n in down)  # HandStandKicks, tagged as a kick in the manifest
     assert sum(f.upright for f in feats) > 0.9 * len(feats)
@@ -106,7 +90,7 @@ def test_a_clip_stepping_backwards_is_played_stepping_backwards(model, walk):
     turn = Rotation.from_rotvec([0.0, 0.0, np.pi])
     back = library.MotionClip(**{**walk.__dict__, "name": "backwards",
                                  "global_orient": (turn * Rotation.from_rotvec(walk.global_orient)).as_rotvec()})
-    feats = _features(model, [back])
+    feats = features(model, [back])
     t = np.arange(int(8 * RATE)) / RATE
     v = feats[0].median_speed
     m, skate, _ = _play(model, feats, np.stack([v * t, 0 * t], 1), 0 * t)  # the play says: face +x
@@ -122,6 +106,6 @@ def test_a_start_is_path_not_sway(model, walk):
     t = np.arange(walk.frames) / walk.fps
     transl = walk.transl.copy()
     transl[:, 0], transl[:, 1] = 1.5 * t**2, 0.2 * t
-    f = _features(model, [library.MotionClip(**{**walk.__dict__, "transl": transl})])[0]
+    f = features(model, [library.MotionClip(**{**walk.__dict__, "transl": transl})])[0]
     assert np.abs(f.sway).max() < 1e-6
     np.testing.assert_allclose(f.speed[1:-1], np.hypot(3.0 * t, 0.2)[1:-1], rtol=0.02)

@@ -54,6 +54,17 @@ def test_forward_batched_dtypes_and_translation(body, body64):
     assert torch.allclose((o64.transforms[:, 1, :3, :3] @ bone_rest[..., None])[..., 0], bone_posed, atol=1e-10)
 
 
+def test_posed_joints_are_the_forward_joints(body64):
+    g = torch.Generator().manual_seed(3)
+    B, T = 2, 3
+    go, bp = torch.randn(B, T, 3, generator=g, dtype=torch.float64) * 0.5, torch.randn(B, T, 69, generator=g, dtype=torch.float64) * 0.3
+    betas, pelvis = torch.randn(B, 10, generator=g, dtype=torch.float64), torch.randn(B, T, 3, generator=g, dtype=torch.float64)
+    J = body64.posed_joints(go, bp, betas, pelvis)
+    assert J.shape == (B, T, 24, 3) and J.dtype == torch.float64
+    ref = body64(go.reshape(-1, 3), bp.reshape(-1, 69), betas.repeat_interleave(T, 0)).joints.reshape(B, T, 24, 3)
+    torch.testing.assert_close(J, ref - ref[:, :, :1] + pelvis[:, :, None])
+
+
 def test_forward_is_differentiable(body64):
     pose = (torch.randn(2, 69, dtype=torch.float64) * 0.2).requires_grad_(True)
     betas = torch.randn(2, 10, dtype=torch.float64).requires_grad_(True)

@@ -12,7 +12,7 @@ import torch
 from sportcap.atomic import NPZ_ERRORS
 from sportcap.body import asset
 from sportcap.body.asset import BodyModelData
-from sportcap.body.lbs import pose_shaped, shape
+from sportcap.body.lbs import batch_rodrigues, pose_shaped, posed_joints, shape
 from sportcap.body.skeleton import NUM_JOINTS
 
 
@@ -36,7 +36,7 @@ class BodyModel(torch.nn.Module):
         super().__init__()
         self.data = data
         reg = data.j_regressor
-        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
+        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)
         self.register_buffer("v_template", t(data.v_template))
         self.register_buffer("shapedirs", t(data.shapedirs))
         self.register_buffer("j_template", t(reg @ data.v_template))
@@ -61,7 +61,7 @@ class BodyModel(torch.nn.Module):
         given = [x for x in (global_orient, body_pose, betas, transl) if x is not None]
         B = given[0].shape[0] if given else 1
         ref = self.v_template
-        z = lambda n: torch.zeros(B, n, dtype=ref.dtype, device=ref.device)  # noqa: E731
+        z = lambda n: torch.zeros(B, n, dtype=ref.dtype, device=ref.device)
         global_orient = z(3) if global_orient is None else global_orient
         body_pose = z(3 * (NUM_JOINTS - 1)) if body_pose is None else body_pose
         betas = z(self.num_betas) if betas is None else betas
@@ -90,6 +90,15 @@ class BodyModel(torch.nn.Module):
     def rest_joints(self, betas: torch.Tensor) -> torch.Tensor:
         """B x S betas to B x 24 x 3 T-pose joints."""
         return self.j_template + torch.einsum("bs,jks->bjk", betas[:, : self.num_betas], self.j_shapedirs[..., : betas.shape[1]])
+
+    def posed_joints(self, global_orient: torch.Tensor, body_pose: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor) -> torch.Tensor:
+        """Joints only, no mesh: global_orient B x T x 3, body_pose B x T x 69, betas B x S and
+        the pelvis's position B x T x 3 -> B x T x 24 x 3, in the inputs' dtype (forward kinematics
+        on the rest joints: what joint motion needs, at a fraction of the mesh's cost)."""
+        B, T = global_orient.shape[:2]
+        R = batch_rodrigues(torch.cat([global_orient, body_pose], -1).reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
+        rest = self.rest_joints(betas.to(self.j_template.dtype)).to(global_orient.dtype)
+        return posed_joints(R, rest, self.parents) + pelvis[:, :, None]
 
     def rest_vertices(self, betas: torch.Tensor) -> torch.Tensor:
         """B x S betas to B x V x 3 T-pose vertices."""

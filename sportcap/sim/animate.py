@@ -31,7 +31,7 @@ import torch
 from scipy.signal import savgol_filter
 from scipy.spatial.transform import Rotation
 
-from sportcap.body.lbs import batch_rodrigues, posed_joints
+from sportcap.body.lbs import posed_joints
 from sportcap.body.skeleton import PARENTS
 from sportcap.motion.library import MotionClip
 from sportcap.sim.play import Trajectories
@@ -100,7 +100,7 @@ def clip_features(clip: MotionClip, leg: float, rest_joints: np.ndarray) -> Clip
     rot = Rotation.from_rotvec(clip.pose().reshape(-1, 3)).as_quat().reshape(clip.frames, 24, 4)
     rot[:, 0] = (unturn * Rotation.from_rotvec(clip.global_orient)).as_quat()
     # feet about the pelvis in the path frame (joints from the yaw-free root and the body pose)
-    R = batch_rodrigues(torch.as_tensor(Rotation.from_quat(rot.reshape(-1, 4)).as_rotvec(), dtype=torch.float64))
+    R = torch.as_tensor(Rotation.from_quat(rot.reshape(-1, 4)).as_matrix())
     with torch.no_grad():
         posed = posed_joints(R.reshape(1, clip.frames, 24, 3, 3), torch.as_tensor(rest_joints, dtype=torch.float64)[None],
                              torch.as_tensor(PARENTS))[0].numpy()

@@ -25,7 +25,13 @@ from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
 from sportcap.motion import library
-from sportcap.sim.animate import BodyMotion, animate, clip_features, select_clips
+from sportcap.sim.animate import (
+    BodyMotion,
+    ClipFeatures,
+    animate,
+    clip_features,
+    select_clips,
+)
 from sportcap.sim.play import simulate_play
 from sportcap.sim.raycast import Hits, Raycaster
 from sportcap.sim.samples import split_of
@@ -98,6 +104,14 @@ def _legs(model: BodyModel, betas: np.ndarray) -> np.ndarray:
     return (j[:, 0, 1] - v[..., 1].min(1).values).numpy().astype(np.float64)
 
 
+def features(model: BodyModel, clips: list[library.MotionClip]) -> list[ClipFeatures]:
+    """What playback needs of each clip (sim.animate.clip_features), on its own body's shape."""
+    betas = np.stack([c.betas for c in clips])
+    with torch.no_grad():
+        rest = model.rest_joints(torch.as_tensor(betas, dtype=torch.float32)).double().numpy()
+    return [clip_features(c, leg, r) for c, leg, r in zip(clips, _legs(model, betas), rest)]
+
+
 def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np.ndarray]:
     """Trajectories and body motion for the whole session: motion (P x S samples) and team (P)."""
     rng = np.random.default_rng(cfg.seed)
@@ -105,12 +119,7 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
         cfg.scenario, cfg.players, cfg.duration_s, (venue.field_length_m, venue.field_width_m), cfg.seed, cfg.sim_rate_hz
     )
     clips = select_clips(split_clips(load_motions(cfg.motions), cfg.motion_split), venue.sport)
-    clips = clips + [library.mirror(c) for c in clips if not c.mirrored]
-    clip_betas = torch.as_tensor(np.stack([c.betas for c in clips]), dtype=torch.float32)
-    legs_clip = _legs(model, clip_betas.numpy())
-    with torch.no_grad():
-        rest = model.rest_joints(clip_betas).double().numpy()
-    feats = [clip_features(c, leg, r) for c, leg, r in zip(clips, legs_clip, rest)]
+    feats = features(model, clips + [library.mirror(c) for c in clips if not c.mirrored])
     betas = np.clip(rng.normal(0.0, 0.8, (cfg.players, model.num_betas)), -2.0, 2.5)
     motion = animate(traj, feats, betas, _legs(model, betas), cfg.seed + 1)
     return motion, traj.team
@@ -118,7 +127,7 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
 
 def _pose(model: BodyModel, shaped, motion: BodyMotion, s: int, j0: torch.Tensor):
     """Vertices P x V x 3 and joints P x 24 x 3 of all players at sample s."""
-    f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
+    f = lambda a: torch.as_tensor(a, dtype=torch.float32)
     with torch.no_grad():
         out = model.forward_shaped(shaped, f(motion.global_orient[:, s]), f(motion.body_pose[:, s]), f(motion.transl[:, s]) - j0)
     return out.vertices.numpy(), out.joints.numpy()
@@ -164,7 +173,7 @@ class _Sweep:
         """Returns with noise, dropout and intensity, in the sensor frame, with labels."""
         spec = self.sensor.spec
         idx = np.concatenate([i for i, _ in self.parts]) if self.parts else np.zeros(0, np.int64)
-        cat = lambda name: np.concatenate([getattr(h, name) for _, h in self.parts]) if self.parts else np.zeros(0)  # noqa: E731
+        cat = lambda name: np.concatenate([getattr(h, name) for _, h in self.parts]) if self.parts else np.zeros(0)
         dist, body, face, bary, cos = (cat(n) for n in ("distance", "body", "face", "bary", "cos_incidence"))
         keep = np.isfinite(dist) & (dist >= spec.min_range_m) & (rng.random(len(dist)) >= spec.dropout)
         idx, dist, body, face, cos = idx[keep], dist[keep], body[keep], face[keep], cos[keep]
