@@ -64,6 +64,11 @@ class ClipFeatures:
     median_speed: float
     upright: bool  # the head above the pelvis in every frame (no handstands or rolls in play)
 
+    @property
+    def last(self) -> int:
+        """The last frame's index."""
+        return len(self.speed) - 1
+
 
 @dataclass(frozen=True)
 class BodyMotion:
@@ -150,17 +155,15 @@ def animate(traj: Trajectories, feats: list[ClipFeatures], betas: np.ndarray, le
         for s in range(S):
             v = speed[p, s]
             if cur is None:
-                cur = _pick(v, speeds, rng)
-                phase = float(rng.integers(0, max(1, len(feats[cur].speed) // 2)))
-            ended = phase >= len(feats[cur].speed) - 1
+                cur, phase = _start(feats, v, speeds, rng)
+            ended = phase >= feats[cur].last
             if ended or _mismatch(v, feats[cur].speed[int(phase)]):
                 # a sprinter faster than any clip can be played keeps his clip until it ends
-                nxt = _match(feats, v, speeds, feats[cur].feet[min(int(phase), len(feats[cur].speed) - 1)], fit=not ended)
+                nxt = _match(feats, v, speeds, feats[cur].feet[min(int(phase), feats[cur].last)], fit=not ended)
                 if nxt is None and ended:  # only clips shorter than _LEFT_S near this speed
-                    c = _pick(v, speeds, rng)
-                    nxt = c, float(rng.integers(0, max(1, len(feats[c].speed) // 2)))
+                    nxt = _start(feats, v, speeds, rng)
                 if nxt is not None:
-                    old, old_phase, blend_left = cur, min(phase, len(feats[cur].speed) - 1), _BLEND_S
+                    old, old_phase, blend_left = cur, min(phase, feats[cur].last), _BLEND_S
                     cur, phase = nxt
             f = feats[cur]
             q, z, sway, travel = _sample(f, phase)
@@ -169,7 +172,7 @@ def animate(traj: Trajectories, feats: list[ClipFeatures], betas: np.ndarray, le
                 q0, z0, sway0, travel0 = _sample(feats[old], old_phase)
                 q, z = _slerp(q, q0, w), (1 - w) * z + w * z0 * f.leg / feats[old].leg
                 sway, travel = (1 - w) * sway + w * sway0, travel + w * _wrap(travel0 - travel)
-                old_phase = min(old_phase + _rate(v, feats[old], old_phase) * dt * feats[old].clip.fps, len(feats[old].speed) - 1)
+                old_phase = min(old_phase + _rate(v, feats[old], old_phase) * dt * feats[old].clip.fps, feats[old].last)
                 blend_left -= dt
             target = direction[p, s] - travel if v > _MOVING else traj.heading[p, s]
             heading += float(np.clip(_wrap(target - heading), -_TURN_RATE * dt, _TURN_RATE * dt))
@@ -219,10 +222,12 @@ def _nearest(v: float, speeds: np.ndarray) -> np.ndarray:
     return np.argsort(np.abs(np.log((speeds + 0.3) / (v + 0.3))), kind="stable")
 
 
-def _pick(v: float, speeds: np.ndarray, rng) -> int:
-    """A random clip among the few whose speed is closest to v."""
+def _start(feats: list[ClipFeatures], v: float, speeds: np.ndarray, rng) -> tuple[int, float]:
+    """(clip, frame) with nothing to match: a random clip among the few whose speed is closest to
+    v, from a random frame of its first half."""
     order = _nearest(v, speeds)
-    return int(rng.choice(order[: min(_CANDIDATES, len(order))]))
+    c = int(rng.choice(order[: min(_CANDIDATES, len(order))]))
+    return c, float(rng.integers(0, max(1, len(feats[c].speed) // 2)))
 
 
 def _match(feats: list[ClipFeatures], v: float, speeds: np.ndarray, pose: np.ndarray, fit: bool = True) -> tuple[int, float] | None:
@@ -248,7 +253,7 @@ def _match(feats: list[ClipFeatures], v: float, speeds: np.ndarray, pose: np.nda
 def _sample(f: ClipFeatures, phase: float) -> tuple[np.ndarray, float, np.ndarray, float]:
     """24 x 4 quaternions, pelvis height, sway (2,) and travel at a fractional frame."""
     i = int(phase)
-    j = min(i + 1, len(f.speed) - 1)
+    j = min(i + 1, f.last)
     w = phase - i
     travel = f.travel[i] + w * _wrap(f.travel[j] - f.travel[i])
     return (_slerp(f.local_rot[i], f.local_rot[j], w), (1 - w) * f.pelvis_z[i] + w * f.pelvis_z[j],
