@@ -176,10 +176,6 @@ def _simulate(args) -> int:
         duration_s=args.duration, seed=args.seed, scenario=args.scenario or _default_scenario(args.venue),
         motions=args.motions, motion_split=args.motion_split, sim_rate_hz=args.sim_rate,
     )
-    if cfg.players < 1:
-        raise ValueError(f"--players must be at least 1, got {cfg.players}")
-    if cfg.duration_s <= 0:
-        raise ValueError(f"--duration must be positive, got {cfg.duration_s}")
     r = simulate(cfg, args.out, progress=not args.quiet)
     print(
         f"simulated {r.frames} frames ({r.sweeps} sweeps, {r.points / max(r.sweeps, 1):.0f} points a sweep) "

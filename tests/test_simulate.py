@@ -146,6 +146,13 @@ def test_bad_input_gives_one_clear_line(tmp_path, args, needle):
     assert len(r.stderr.strip().splitlines()) <= 2  # the message (warp may add a CUDA notice)
 
 
+@pytest.mark.parametrize("command", [["simulate", "--out", "unused"], ["bench", "motion"]])
+def test_a_bad_duration_is_named_by_every_command(command):
+    r = subprocess.run([sys.executable, "-m", "sportcap.cli", *command, "--duration", "-1"], capture_output=True, text=True)
+    assert r.returncode == 1 and "--duration must be positive" in r.stderr  # bench motion said "negative dimensions are not allowed"
+    assert len(r.stderr.strip().splitlines()) <= 2
+
+
 def test_bad_rig_key_and_motions_path(tmp_path):
     rig = tmp_path / "rig.yaml"
     rig.write_text("sensors:\n  - name: a\n    preset: os1-64-1024\n    pose: {x: 0, y: 0, z: 5, yaw_dg: 3}\n")

@@ -57,6 +57,12 @@ class SimConfig:
     sim_rate_hz: float = 50.0
     frame_rate_hz: float = 10.0  # ground-truth frames (the LiDARs' nominal rate)
 
+    def __post_init__(self):  # every caller (simulate, demo, the benches) gets the same one-line errors
+        if self.players < 1:
+            raise ValueError(f"--players must be at least 1, got {self.players}")
+        if not self.duration_s > 0:
+            raise ValueError(f"--duration must be positive, got {self.duration_s}")
+
 
 @dataclass(frozen=True)
 class SimResult:
