@@ -163,6 +163,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     motion, _ = plan(cfg, venue, model)
     s_skate, s_speed = skate(motion.global_orient, motion.body_pose, motion.transl, motion.betas, 1.0 / cfg.sim_rate_hz)
     rows = []
+    fmt = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
     print(f"lower foot's ground speed, median m/s: {split} clips as captured against a {scenario} session "
           f"({players} players, {duration_s:g} s, seed {seed})")
     print(f"{'pelvis m/s':>11s} {'clip frames':>12s} {'captured':>9s} {'session frames':>15s} {'simulated':>10s}")
@@ -171,8 +172,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
         row = {"band": f"{lo:g}-{hi:g}", "clip_frames": int(a.sum()), "captured": float(np.median(n_skate[a])) if a.any() else None,
                "session_frames": int(b.sum()), "simulated": float(np.median(s_skate[b])) if b.any() else None}
         rows.append(row)
-        f = lambda v: "n/a" if v is None else f"{v:.3f}"
-        print(f"{row['band']:>11s} {row['clip_frames']:12d} {f(row['captured']):>9s} {row['session_frames']:15d} {f(row['simulated']):>10s}")
+        print(f"{row['band']:>11s} {row['clip_frames']:12d} {fmt(row['captured']):>9s} {row['session_frames']:15d} {fmt(row['simulated']):>10s}")
     return rows
 
 

@@ -36,7 +36,7 @@ class BodyModel(torch.nn.Module):
         super().__init__()
         self.data = data
         reg = data.j_regressor
-        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)
+        t = lambda a: torch.as_tensor(np.ascontiguousarray(a), dtype=torch.float32)  # noqa: E731
         self.register_buffer("v_template", t(data.v_template))
         self.register_buffer("shapedirs", t(data.shapedirs))
         self.register_buffer("j_template", t(reg @ data.v_template))
@@ -61,7 +61,7 @@ class BodyModel(torch.nn.Module):
         given = [x for x in (global_orient, body_pose, betas, transl) if x is not None]
         B = given[0].shape[0] if given else 1
         ref = self.v_template
-        z = lambda n: torch.zeros(B, n, dtype=ref.dtype, device=ref.device)
+        z = lambda n: torch.zeros(B, n, dtype=ref.dtype, device=ref.device)  # noqa: E731
         global_orient = z(3) if global_orient is None else global_orient
         body_pose = z(3 * (NUM_JOINTS - 1)) if body_pose is None else body_pose
         betas = z(self.num_betas) if betas is None else betas

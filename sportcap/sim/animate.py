@@ -37,7 +37,8 @@ from sportcap.motion.library import MotionClip
 from sportcap.sim.play import Trajectories
 
 LOCOMOTION_TAGS = {"walk", "run_jog", "turn", "stop_start", "basketball", "soccer_kick", "stand_idle"}
-FEET = (7, 8, 10, 11)  # ankles and toes: the joints motion matching compares
+TOES = (10, 11)
+FEET = (7, 8, *TOES)  # ankles and toes: the joints motion matching compares
 HEAD = 15
 _BLEND_S = 0.3
 _PATH_WINDOW_S = 0.8  # the root path's low-pass: about one stride (0.7-1.1 s)
@@ -192,7 +193,7 @@ def foot_skate(joints: np.ndarray, dt: float) -> np.ndarray:
 
     In recorded motion the lower foot is nearly always the planted one, so this is near 0 for a
     walk (the CMU clips: about 0.1 m/s) and grows with every foot that slides."""
-    feet = joints[..., [10, 11], :]
+    feet = joints[..., list(TOES), :]
     v = np.linalg.norm(np.gradient(feet[..., :2], dt, axis=-3), axis=-1)  # ... T x 2
     low = feet[..., 2].argmin(-1)
     return np.take_along_axis(v, low[..., None], -1)[..., 0]

@@ -133,7 +133,7 @@ def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np
 
 def _pose(model: BodyModel, shaped, motion: BodyMotion, s: int, j0: torch.Tensor):
     """Vertices P x V x 3 and joints P x 24 x 3 of all players at sample s."""
-    f = lambda a: torch.as_tensor(a, dtype=torch.float32)
+    f = lambda a: torch.as_tensor(a, dtype=torch.float32)  # noqa: E731
     with torch.no_grad():
         out = model.forward_shaped(shaped, f(motion.global_orient[:, s]), f(motion.body_pose[:, s]), f(motion.transl[:, s]) - j0)
     return out.vertices.numpy(), out.joints.numpy()
@@ -179,7 +179,7 @@ class _Sweep:
         """Returns with noise, dropout and intensity, in the sensor frame, with labels."""
         spec = self.sensor.spec
         idx = np.concatenate([i for i, _ in self.parts]) if self.parts else np.zeros(0, np.int64)
-        cat = lambda name: np.concatenate([getattr(h, name) for _, h in self.parts]) if self.parts else np.zeros(0)
+        cat = lambda name: np.concatenate([getattr(h, name) for _, h in self.parts]) if self.parts else np.zeros(0)  # noqa: E731
         dist, body, face, bary, cos = (cat(n) for n in ("distance", "body", "face", "bary", "cos_incidence"))
         keep = np.isfinite(dist) & (dist >= spec.min_range_m) & (rng.random(len(dist)) >= spec.dropout)
         idx, dist, body, face, cos = idx[keep], dist[keep], body[keep], face[keep], cos[keep]
