@@ -179,8 +179,9 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
 def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: int = 5, threads: int = 1,
                configs=("cpu", "paper")) -> list[dict]:
     """Sparkle inference (estimate: FPS, network, swing-twist, SMPL outputs) for one batch of
-    `players` windows, per model config and device (the GPU too when there is one). Random weights:
-    the cost does not depend on them. Person-frames/s = players x window / time."""
+    `players` windows, per model config and device (the GPU too when there is one), without and with
+    the mirror pass (estimate's `mirror`, which `sportcap process` runs). Random weights: the cost
+    does not depend on them. Person-frames/s = players x window / time."""
     from sportcap.sim.config import find_config
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig
@@ -194,20 +195,21 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     sensor_xy = torch.tensor([-20.0, 0.0]).expand(players, window, points, 2)  # read by view-aligned models
     rows = []
     print(f"{players} players x {window} frames x {points} points, {threads} CPU thread(s), median of {repeats}")
-    print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
+    print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'mirror':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
     for name in configs:
         model = TrainConfig.load(find_config("model", name)).build_model(body)
         n = sum(p.numel() for p in model.parameters())
         for dev in devices:
             m, p, k, at = model.to(dev), pts.to(dev), mask.to(dev), sensor_xy.to(dev)
+            for mirror in (False, True):
 
-            def run():
-                estimate(m, p, k, sensor_xy=at)
-                if dev == "cuda":
-                    torch.cuda.synchronize()
+                def run(mirror=mirror):
+                    estimate(m, p, k, sensor_xy=at, mirror=mirror)
+                    if dev == "cuda":
+                        torch.cuda.synchronize()
 
-            ms = _median_ms(run, repeats)
-            pf = players * window / ms * 1000
-            rows.append({"config": name, "parameters": n, "device": dev, "ms": ms, "person_frames_per_s": pf})
-            print(f"{name:>7s} {n:11,d} {dev:>7s} {ms:9.1f} {pf:16.0f} {pf / players:23.1f}")
+                ms = _median_ms(run, repeats)
+                pf = players * window / ms * 1000
+                rows.append({"config": name, "parameters": n, "device": dev, "mirror": mirror, "ms": ms, "person_frames_per_s": pf})
+                print(f"{name:>7s} {n:11,d} {dev:>7s} {'yes' if mirror else 'no':>7s} {ms:9.1f} {pf:16.0f} {pf / players:23.1f}")
     return rows

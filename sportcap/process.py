@@ -45,6 +45,7 @@ class PoseConfig:
     max_points: int = 256
     temporal: bool = True
     accel_weight: float = 0.1
+    mirror: bool = True
 
     @property
     def checkpoint_path(self) -> Path:
@@ -56,7 +57,7 @@ class PoseConfig:
 _POSE_SCHEMA = {
     "enabled": Optional(bool), "checkpoint": Optional(str), "stride": Optional(Number(0, 1000, integer=True)),
     "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
-    "accel_weight": Optional(Number(0.0, 1e6)),
+    "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
 }
 
 
@@ -140,7 +141,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     if config.pose.enabled:
         model, meta = load_pose_model(config.pose)
         pc = config.pose
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight))
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror))
         pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
                      "stride": capture.config.step, "temporal": pc.temporal}
         if config.meshes:

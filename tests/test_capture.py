@@ -7,13 +7,14 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from sportcap.body.lbs import posed_joints, rotation_mean
 from sportcap.body.skeleton import PARENTS
 from sportcap.export import FrameResult
 from sportcap.motion import library
 from sportcap.sparkle import checkpoint
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
-from sportcap.sparkle.estimate import estimate
+from sportcap.sparkle.estimate import FLIP_WORLD, estimate, unmirror
 from sportcap.sparkle.model import ModelConfig, Sparkle
 from sportcap.sparkle.temporal import bone_lengths, smooth
 
@@ -140,7 +141,7 @@ def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(m
     frames = list(_frames())
     window = [frames[i][1] for i in range(2, 10)]
     pts, mask = _pack([1, 2], window, 256)
-    est = estimate(model, torch.from_numpy(pts), torch.from_numpy(mask))
+    est = estimate(model, torch.from_numpy(pts), torch.from_numpy(mask), mirror=cfg.mirror)
     for f in (4, 5, 6, 7):
         r = a[f]
         for row, tid in enumerate(r.track_ids.tolist()):
@@ -236,3 +237,56 @@ def test_the_direct_baseline_captures_through_the_same_pipeline(body):
         posed = body(*(torch.from_numpy(np.asarray(x, np.float32)) for x in (b.global_orient, b.body_pose, b.betas, b.transl)))
     # one shape per track (a running mean) moves transl, not the pose: the pelvis stays put
     assert np.allclose(posed.joints[:, 0].numpy(), r.skeletons[:, 0], atol=1e-4)
+
+
+def _rot(aa):
+    return Rotation.from_rotvec(np.asarray(aa, np.float64).reshape(-1, 3)).as_matrix()
+
+
+def test_rotation_mean_is_halfway_and_a_rotation():
+    z = lambda a: torch.as_tensor(_rot([[0, 0, a]])[0])  # noqa: E731
+    assert torch.allclose(rotation_mean(z(0.2), z(1.4)), z(0.8), atol=1e-9)
+    rng = np.random.default_rng(0)
+    R = torch.as_tensor(Rotation.random(50, random_state=1).as_matrix())
+    Q = R @ torch.as_tensor(_rot(rng.normal(0, 0.5, (50, 3))))
+    M = rotation_mean(R, Q)
+    assert torch.allclose(M.transpose(-1, -2) @ M, torch.eye(3, dtype=M.dtype).expand_as(M), atol=1e-9)
+    assert torch.allclose(torch.linalg.det(M), torch.ones(50, dtype=M.dtype))
+    assert torch.allclose(rotation_mean(R, R), R, atol=1e-9)
+    # equidistant: the geodesic angle to each end is the same
+    ang = lambda A, B: torch.arccos(((A.transpose(-1, -2) @ B).diagonal(dim1=-2, dim2=-1).sum(-1) - 1).clamp(-2, 2) / 2)  # noqa: E731
+    assert torch.allclose(ang(M, R), ang(M, Q), atol=1e-6)
+
+
+def test_unmirror_gives_the_mirror_image_of_a_posed_body(body):
+    """The mirror pass's map back (left and right swapped, rotations conjugated by the
+    reflections) is the mirror image as forward kinematics poses it: the body posed with the
+    mapped rotations has the mapped joints (the body model is left-right symmetric to 0.3 mm)."""
+    rng = np.random.default_rng(2)
+    R = torch.as_tensor(_rot(rng.normal(0, 0.6, (5 * 24, 3))).reshape(5, 1, 24, 3, 3), dtype=torch.float32)
+    rest = body.j_template  # 24 x 3, the mean shape
+    fk = lambda R: posed_joints(R, rest.expand(5, -1, -1), torch.as_tensor(PARENTS))  # noqa: E731  pelvis at 0
+    J = fk(R)
+    J_back, R_back = unmirror(J, R)
+    assert torch.allclose(fk(R_back), J_back, atol=1e-3)
+    assert not torch.allclose(R_back, R, atol=0.1)  # and it is not the identity map
+    twice = unmirror(*unmirror(J, R))
+    assert torch.allclose(twice[0], J, atol=1e-6) and torch.allclose(twice[1], R, atol=1e-6)
+
+
+def test_the_mirror_pass_averages_each_window_with_its_mirror_image(model):
+    """estimate(mirror=True) is the mean of the window's body and its mirror image's body mapped
+    back: the joints' mean, the rotations' chordal mean, the betas' mean."""
+    frames = list(_frames())
+    pts, mask = _pack([1, 2], [frames[i][1] for i in range(8)], 256)
+    p, m = torch.from_numpy(pts), torch.from_numpy(mask)
+    both = estimate(model, p, m, mirror=True)
+    plain, image = estimate(model, p, m), estimate(model, p @ FLIP_WORLD, m)
+    f = lambda e: (torch.as_tensor(e.joints), torch.as_tensor(  # noqa: E731
+        _rot(np.concatenate([e.global_orient, e.body_pose], -1)).reshape(*e.joints.shape[:2], 24, 3, 3), dtype=torch.float32))
+    (j0, R0), (j1, R1) = f(plain), unmirror(*f(image))
+    assert np.allclose(both.joints, ((j0 + j1) / 2).numpy(), atol=1e-5)
+    gap = (f(both)[1] - rotation_mean(R0.double(), R1.double()).float()).abs().max()
+    assert gap < 2e-3, gap  # float32 through axis-angle and back
+    assert np.allclose(both.betas, (plain.betas + image.betas) / 2, atol=1e-5)
+    assert not np.allclose(both.joints, plain.joints, atol=1e-3)  # the mirror image is another input

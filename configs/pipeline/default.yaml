@@ -22,6 +22,9 @@ pose:
   # units of a fully confident joint's position term) and its bone lengths made constant.
   temporal: true
   accel_weight: 0.1
+  # Also run each window's mirror image (left and right swapped) and average the two bodies:
+  # twice the network's work for a test-time average (README, Body capture).
+  mirror: true
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
   z_min_m: -0.3

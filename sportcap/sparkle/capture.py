@@ -38,13 +38,15 @@ from sportcap.sparkle.points import farthest_point_sample, gather_points
 class CaptureConfig:
     """window: frames per network window (the checkpoint's meta "window"); stride: frames between
     windows (0: window // 2); max_points: points per track and frame the network gets (farthest
-    point sampled beyond); temporal: run the temporal step, with its acceleration weight."""
+    point sampled beyond); temporal: run the temporal step, with its acceleration weight; mirror:
+    average each window's body with its mirror image's (sparkle.estimate.mirror_average)."""
 
     window: int = 8
     stride: int = 0
     max_points: int = NUM_POINTS
     temporal: bool = True
     accel_weight: float = 0.1
+    mirror: bool = True
 
     def __post_init__(self):
         if self.window < 1:
@@ -148,7 +150,7 @@ class Capture:
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
         pts = torch.from_numpy(pts)
         est = estimate(self.model, pts[..., :3], torch.from_numpy(mask), smooth=smooth,
-                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None)
+                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None, mirror=cfg.mirror)
         self.forward_calls += 1
         # one shape per track: the running mean of its windows' betas, transl moved to match it
         betas = np.empty_like(est.betas)

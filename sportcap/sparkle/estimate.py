@@ -11,12 +11,16 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import matrix_to_axis_angle
-from sportcap.body.skeleton import NUM_ANCHORS
+from sportcap.body.lbs import matrix_to_axis_angle, rotation_mean
+from sportcap.body.skeleton import MIRROR, NUM_ANCHORS
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, turn, view_azimuth, yaw_matrix
 
 NUM_POINTS = 256  # the paper's farthest-point-sampled input size
+# The mirror pass reflects the network's input y -> -y: a view-aligned window's sensors stay on +x,
+# and training saw mirrored motions, so the mirror image is as likely an input as the window.
+FLIP_WORLD = torch.diag(torch.tensor([1.0, -1.0, 1.0]))
+FLIP_BODY = torch.diag(torch.tensor([-1.0, 1.0, 1.0]))  # x is the subject's left in SMPL's body frame
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,31 @@ def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS, senso
     return points, mask, centre, view
 
 
+def unmirror(joints: torch.Tensor, R: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """A mirror image's body (input points y -> -y) as the original's: left and right joints swap,
+    positions reflect back, the root rotation R0 becomes F_w R0 F_b and each local one F_b R F_b
+    (F_w: y -> -y in the window, F_b: x -> -x in the body; axis-angle (x, y, z) -> (x, -y, -z)).
+
+    joints ... x 24 x 3, R ... x 24 x 3 x 3 (root global, the rest local) -> the same shapes.
+    """
+    Fw, Fb = FLIP_WORLD.to(R), FLIP_BODY.to(R)
+    R = R[..., MIRROR, :, :]
+    return joints[..., MIRROR, :] @ Fw, torch.cat([Fw @ R[..., :1, :, :] @ Fb, Fb @ R[..., 1:, :, :] @ Fb], -3)
+
+
+def mirror_average(joints: torch.Tensor, R: torch.Tensor, *per_joint: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Outputs of a batch of 2B windows, B windows then their mirror images, as B: joints averaged
+    with the mirror's mapped back (unmirror), rotations by their chordal mean, and any other ...
+    x 24 (x C) per-joint values (confidences) averaged with the mirror's, left and right swapped.
+
+    joints 2B x T x 24 x 3, R 2B x T x 24 x 3 x 3 -> joints B x T x 24 x 3, R B x T x 24 x 3 x 3, ...
+    """
+    B = joints.shape[0] // 2
+    j_m, R_m = unmirror(joints[B:], R[B:])
+    rest = tuple((x[:B] + x[B:][:, :, MIRROR]) / 2 for x in per_joint)
+    return ((joints[:B] + j_m) / 2, rotation_mean(R[:B], R_m), *rest)
+
+
 def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """B x T x N x 25 logits -> B x T x 24: 1 - exp(-n / 2), n = the soft count of points on the joint.
 
@@ -63,7 +92,7 @@ def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 @torch.no_grad()
 def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
              smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-             sensor_xy: torch.Tensor | None = None) -> BodyEstimate:
+             sensor_xy: torch.Tensor | None = None, mirror: bool = False) -> BodyEstimate:
     """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose).
 
     model: a Sparkle, or the direct-regression baseline (sparkle.baseline), which gives the SMPL
@@ -77,6 +106,11 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     smooth: the temporal step, B x T x 24 x 3 joints and B x T x 24 confidence -> adjusted joints
     (sparkle.temporal.smooth). It runs between the Sparkle and the solver, and each anchor moves
     with its joint, so the SMPL body is solved from the adjusted skeleton and agrees with it.
+
+    mirror: also run each window's mirror image (in the same batch) and average the two bodies
+    (mirror_average; betas averaged, anchors those of the window itself, moved with their joints):
+    twice the network's work for a test-time average. The anchors have no mirror partners (the 32
+    are not a symmetric set), so they are not averaged.
     """
     model.eval()
     align = model.cfg.view_align
@@ -86,6 +120,8 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     if align:
         pts = turn(yaw_matrix(-view), pts)
     B, T = m.shape[:2]
+    if mirror:
+        pts, m = torch.cat([pts, pts @ FLIP_WORLD.to(pts)]), torch.cat([m, m])
     if isinstance(model, Sparkle):
         out = model.perceive(pts, m)
         confidence = joint_confidence(out["part_logits"], m)
@@ -100,15 +136,19 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     else:
         out = model(pts, m)
         R = out["rotations"]
-        anchors = torch.full((B, T, NUM_ANCHORS, 3), float("nan"), dtype=pts.dtype)
-        confidence = torch.full((B, T, NUM_JOINTS), float("nan"), dtype=pts.dtype)
-    joints = out["joints"]
+        anchors = torch.full((len(pts), T, NUM_ANCHORS, 3), float("nan"), dtype=pts.dtype)
+        confidence = torch.full((len(pts), T, NUM_JOINTS), float("nan"), dtype=pts.dtype)
+    joints, betas = out["joints"], out["betas"]
+    if mirror:
+        j_self = joints[:B]
+        joints, R, confidence = mirror_average(joints, R, confidence)
+        anchors = anchors[:B] + (joints - j_self)[:, :, model.layout.anchor_joints] if isinstance(model, Sparkle) else anchors[:B]
+        betas = (betas[:B] + betas[B:]) / 2
     if align:  # back to the venue's axes: positions, and the root rotation (the others are local)
         back = yaw_matrix(view)
         joints, anchors = turn(back, joints), turn(back, anchors)
         R = torch.cat([back[:, None, None] @ R[:, :, :1], R[:, :, 1:]], 2)
     aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).reshape(B, T, NUM_JOINTS * 3)
-    betas = out["betas"]
     c = centre[:, None, None]
     joints, anchors = joints + c, anchors + c
     rest_pelvis = model.pelvis_template + betas @ model.pelvis_dirs[:, : betas.shape[1]].T  # B x 3
