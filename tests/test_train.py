@@ -210,10 +210,15 @@ def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
     assert checkpoint.load(aligned)[0].cfg.view_align
     cmd = [sys.executable, "tools/eval_sparkle.py", "--sparkle", str(run), "--data", str(tmp_path / "s" / "data"),
            "--max-distance", "45", "--bands", "5,45", "--train-check", "2"]
-    r = subprocess.run([*cmd, "--by-views", "--also", f"view-aligned={aligned}", "--json", str(tmp_path / "rows.json")], capture_output=True, text=True)
+    r = subprocess.run([*cmd, "--by-views", "--by-joint", "--also", f"view-aligned={aligned}", "--json", str(tmp_path / "rows.json")],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "| view-aligned | " in r.stdout and "| Sparkle (ours, cpu model) |" in r.stdout
+    assert "| with the mirror pass (test-time average" in r.stdout and "| wrist | " in r.stdout
     rows = json.loads((tmp_path / "rows.json").read_text())
+    assert 0 <= rows[0]["j_err_l_flipped"] <= rows[0]["j_err_l"]
+    per = next(x for x in rows if x["row"] == "sparkle per joint")  # the joints' errors average to J Err(L)
+    assert abs(sum(v for k, v in per.items() if k.startswith("j_err_l_") and k != "j_err_l_flipped") / 24 - per["j_err_l"]) < 1e-6 * per["j_err_l"]
     assert [x["row"] for x in rows if x["row"].startswith("view-aligned")][:2] == ["view-aligned", "view-aligned: held-out, 5-45 m"]
     by_views = [x for x in rows if x["row"].startswith("sparkle: held-out, ") and "view" in x["row"]]
     assert by_views and sum(x["person_frames"] for x in by_views) == rows[0]["person_frames"]  # the views split the rows within 45 m
