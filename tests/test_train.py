@@ -226,6 +226,21 @@ def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
     assert bad.returncode == 1 and "expected LABEL=MODEL.pt" in bad.stderr
 
 
+def test_eval_sparkle_simulates_the_held_out_shard_the_run_trained_beside(tmp_path):
+    """--simulate rebuilds val_0.npz from the checkpoint's data settings: the very windows
+    `sportcap train` validated on, so the README's table needs no training cache."""
+    import subprocess
+    import sys
+
+    run = train(_config(tmp_path, steps=1), tmp_path / "s", progress=False)
+    cmd = [sys.executable, "tools/eval_sparkle.py", "--sparkle", str(run), "--data", str(tmp_path / "fresh"),
+           "--val", "val_0.npz", "--max-distance", "45", "--bands", "5,45", "--train-check", "0", "--simulate"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    ours, theirs = data.read([tmp_path / "fresh" / "val_0.npz"]), data.read([tmp_path / "s" / "data" / "val_0.npz"])
+    assert sorted(ours) == sorted(theirs) and all(np.array_equal(ours[k], theirs[k]) for k in ours)
+
+
 def test_init_fine_tunes_from_a_checkpoint_carrying_its_step_count(tmp_path):
     a = train(_config(tmp_path, steps=2), tmp_path / "a", progress=False)
     tuned = train(_config(tmp_path, steps=3), tmp_path / "t", data_dir=tmp_path / "a" / "data", progress=False, init=a)

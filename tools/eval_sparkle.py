@@ -2,7 +2,7 @@
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
         [--no-offset M.pt] [--no-sae M.pt] [--no-sss-init M.pt] [--max-distance 30] \
-        [--bands 5,10,20,30,45] [--train-check 400] [--by-views] [--by-joint] [--also LABEL=M.pt ...]
+        [--bands 5,10,20,30,45] [--train-check 400] [--by-views] [--by-joint] [--also LABEL=M.pt ...] [--simulate]
 
 Every row runs on the same cached validation windows (CMU trials never trained on, simulated
 OS1 sensors, 1-3 views, 0-3 occluders), people within --max-distance of the first sensor.
@@ -17,6 +17,9 @@ the first --train-check training windows (unaugmented: whether a model underfits
 `--by-joint` prints Sparkle's J Err(L) per joint (left and right averaged), without and with the
 mirror pass. "flipped share" is what the person-frames facing more than 90 deg the wrong way add
 to the mean J Err(L).
+`--simulate` first simulates the held-out shard `val_0.npz` into --data when it is missing, from
+the --sparkle checkpoint's data settings and seed (800 windows, a few minutes on one core), so the
+first table can be reproduced without the 42-minute training cache (use --train-check 0 then).
 `--also` adds any other model as a row of both tables (e.g. one trained with another input frame:
 view-aligned models get view-aligned windows, the others the stored ones).
 """
@@ -33,6 +36,7 @@ import torch
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import JOINT_NAMES
 from sportcap.sparkle import checkpoint, data
+from sportcap.sparkle.train import shard_seed
 from sportcap.sparkle.validate import evaluate
 
 ROWS = [
@@ -64,15 +68,18 @@ def main(argv=None) -> int:
     p.add_argument("--by-views", action="store_true", help="second table: also by the number of views")
     p.add_argument("--by-joint", action="store_true", help="a third table: Sparkle's J Err(L) per joint")
     p.add_argument("--also", action="append", default=[], metavar="LABEL=MODEL.pt", help="another model to score (repeatable)")
+    p.add_argument("--simulate", action="store_true", help="simulate a missing val_0.npz into --data from the --sparkle checkpoint's data settings")
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     try:
+        models = {"sparkle": checkpoint.load(a.sparkle)[0]}
+        if a.simulate and not (a.data / "val_0.npz").exists():
+            simulate_val(checkpoint.load(a.sparkle)[1], a.data / "val_0.npz")
         val = data.read(sorted(a.data.glob(a.val)))
         windows = data.Windows(val, augment=False)
         edges = [float(x) for x in a.bands.split(",")]
         train = data.read(sorted(a.data.glob("train_*.npz"))) if a.train_check else None
-        models = {"sparkle": checkpoint.load(a.sparkle)[0]}
         for key in ("baseline", *RETRAINED):
             if getattr(a, key):
                 models[key] = checkpoint.load(getattr(a, key))[0]
@@ -83,7 +90,7 @@ def main(argv=None) -> int:
                 raise ValueError(f"--also {item!r}: expected LABEL=MODEL.pt")
             models[label] = checkpoint.load(path)[0]
             extra.append((label, label, frozenset(), False))
-    except (ValueError, OSError) as e:  # bad --bands or --also, a missing or foreign file
+    except (ValueError, OSError) as e:  # bad --bands or --also, a missing or foreign file, no data settings
         print(f"eval_sparkle: {e}", file=sys.stderr)
         return 1
     body = load_body_model()
@@ -128,6 +135,16 @@ def main(argv=None) -> int:
     if a.json:
         a.json.write_text(json.dumps(rows, indent=1))
     return 0
+
+
+def simulate_val(meta: dict, path: Path) -> None:
+    """The held-out random-view shard `sportcap train` would simulate from the checkpoint's data."""
+    d = meta.get("data")
+    if not d or "val_windows" not in d:
+        raise ValueError(f"--simulate: the checkpoint records no data settings to simulate {path} from")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    print(f"simulating {d['val_windows']} held-out windows into {path} ...", flush=True)
+    data.build(data.sample_config(d, "val", shard_seed(d.get("seed", 0), "val", 0)), d["val_windows"], path)
 
 
 if __name__ == "__main__":
