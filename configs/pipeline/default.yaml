@@ -23,7 +23,8 @@ pose:
   temporal: true
   accel_weight: 0.1
   # Also run each window's mirror image (left and right swapped) and average the two bodies:
-  # twice the network's work for a test-time average (README, Body capture).
+  # twice the network's work for a test-time average (README, Body capture). On one thread it
+  # takes 22 players below 5 frames/s; with stride 8 it costs what stride 4 without it does.
   mirror: true
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
