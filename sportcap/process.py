@@ -167,7 +167,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     ids: set[int] = set()
     first_stamp = last_stamp = None
     t_start = time.perf_counter()
-    bar = tqdm(unit="frame", desc="processing", disable=not progress)
+    bar = tqdm(total=lidar_mcap.sweep_count(log) if progress else None, unit="frame", desc="processing", disable=not progress)
 
     def write(results: list[FrameResult]) -> None:
         t0 = time.perf_counter()

@@ -20,6 +20,7 @@ from sportcap.formats.lidar_mcap import (
     SensorPose,
     read,
     read_poses,
+    sweep_count,
 )
 
 S = 1_000_000_000
@@ -181,6 +182,17 @@ def big_log(tmp_path_factory):
     """16 sweeps of 30k points: 660 kB a message, so several 4 MiB chunks."""
     frames = [make_frame("north", 5 * S + k * S // 10, 30_000, k, labels=False) for k in range(16)]
     return write_log(str(tmp_path_factory.mktemp("big") / "big.mcap"), frames), frames
+
+
+def test_sweep_count_reads_the_summary_and_gives_none_without_one(tmp_path):
+    """The progress bar's total: the busiest points topic's messages (labels topics not counted);
+    None for a log cut before its summary."""
+    path = write_log(tmp_path / "a.mcap", make_frames(count=5))
+    assert sweep_count(path) == 5
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    assert sweep_count(cut) is None
+    assert sweep_count(tmp_path / "missing.mcap") is None
 
 
 @pytest.mark.parametrize("keep", [0.55, 0.9, -10])

@@ -1242,6 +1242,26 @@ def read(path, on_error: Callable[[str], None] | None = None) -> Iterator[Sensor
         report.all(lines + ([fatal] if fatal else []))
 
 
+def sweep_count(path) -> int | None:
+    """Messages on the busiest points topic, from the file's summary: about the frames a run over
+    the log makes (for a progress bar's time left). None when the file has no readable summary (a
+    truncated log, a writer that wrote none), which read() itself tolerates."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+    except (McapError, OSError, ValueError, EOFError, struct.error):
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    protobuf = _protobuf_decoder()
+    counts = [summary.statistics.channel_message_counts.get(c.id, 0) for c in summary.channels.values()
+              if _classify(c, summary.schemas.get(c.schema_id), protobuf)[0].kind == "points"]
+    return max(counts, default=0) or None
+
+
 def _pose_from_tf(m: dict) -> SensorPose:
     t, q = m["translation"], m["rotation"]
     return SensorPose(m["child_frame_id"], [t["x"], t["y"], t["z"]], _matrix_from_quat(q["x"], q["y"], q["z"], q["w"]))
