@@ -214,7 +214,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
             history.append({"step": step, **m})
             log.write(json.dumps({"step": step, "val": m}) + "\n")
             log.flush()
-            print(f"  val @ {step}: network joints J Err(L) {m['sparkle_j_err_l']:.1f} mm, (G) {m['sparkle_j_err_g']:.1f} mm; SMPL body J Err(L) {m['j_err_l']:.1f} mm; Ang Err {m['ang_err']:.1f} deg", flush=True)
+            print(f"  val @ {step}: network joints J Err(L) {m['sparkle_j_err_l']:.1f} mm, (G) {m['sparkle_j_err_g']:.1f} mm; Ang Err {m['ang_err']:.1f} deg", flush=True)
         if step % t["checkpoint_every"] == 0 or step == t["steps"]:
             checkpoint.write(last, model, {"step": step}, {"optimizer": opt.state_dict(), "step": step, "history": history})
     final = evaluate(model, va, body.to(device)) | {"within_30m": evaluate(model, va, body.to(device), max_distance_m=30.0)}
