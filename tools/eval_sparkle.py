@@ -73,9 +73,10 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     try:
-        models = {"sparkle": checkpoint.load(a.sparkle)[0]}
+        model, meta = checkpoint.load(a.sparkle)
+        models = {"sparkle": model}
         if a.simulate and not (a.data / "val_0.npz").exists():
-            simulate_val(checkpoint.load(a.sparkle)[1], a.data / "val_0.npz")
+            simulate_val(meta, a.data / "val_0.npz")
         val = data.read(sorted(a.data.glob(a.val)))
         windows = data.Windows(val, augment=False)
         edges = [float(x) for x in a.bands.split(",")]

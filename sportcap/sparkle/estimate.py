@@ -54,6 +54,14 @@ def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS, senso
     return points, mask, centre, view
 
 
+def with_mirror(points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """B windows -> 2B: the windows, then their mirror images (y -> -y), for one forward call.
+
+    points B x T x N x 3, mask B x T x N -> 2B x T x N x 3, 2B x T x N.
+    """
+    return torch.cat([points, points @ FLIP_WORLD.to(points)]), torch.cat([mask, mask])
+
+
 def unmirror(joints: torch.Tensor, R: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """A mirror image's body (input points y -> -y) as the original's: left and right joints swap,
     positions reflect back, the root rotation R0 becomes F_w R0 F_b and each local one F_b R F_b
@@ -121,7 +129,7 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
         pts = turn(yaw_matrix(-view), pts)
     B, T = m.shape[:2]
     if mirror:
-        pts, m = torch.cat([pts, pts @ FLIP_WORLD.to(pts)]), torch.cat([m, m])
+        pts, m = with_mirror(pts, m)
     if isinstance(model, Sparkle):
         out = model.perceive(pts, m)
         confidence = joint_confidence(out["part_logits"], m)

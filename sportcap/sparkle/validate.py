@@ -23,7 +23,7 @@ from sportcap.body.lbs import heading_error_deg, matrix_to_axis_angle, rotation_
 from sportcap.body.model import BodyModel
 from sportcap.body.skeleton import JOINT_NAMES
 from sportcap.sparkle.data import Windows
-from sportcap.sparkle.estimate import FLIP_WORLD, mirror_average
+from sportcap.sparkle.estimate import FLIP_WORLD, mirror_average, with_mirror
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle, rotation_targets
 from sportcap.sparkle.points import trim
 
@@ -37,11 +37,16 @@ def _posed(body: BodyModel, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.
     return (out.joints + shift).reshape(B, T, NUM_JOINTS, 3), (out.vertices + shift).reshape(B, T, -1, 3)
 
 
+def _local_joint_err(j: torch.Tensor, jg: torch.Tensor) -> torch.Tensor:
+    """B x T x 24 x 3 joints and ground truth -> B x T x 24 root-relative errors, metres."""
+    return ((j - j[:, :, :1]) - (jg - jg[:, :, :1])).norm(dim=-1)
+
+
 def _errors(j, jg, v, vg) -> dict[str, torch.Tensor]:
     """Per person-frame errors (B x T), metres, of joints / vertices against ground truth."""
     rel = lambda x, root: x - root[:, :, :1]  # noqa: E731
     return {
-        "j_err_l": (rel(j, j) - rel(jg, jg)).norm(dim=-1).mean(-1),
+        "j_err_l": _local_joint_err(j, jg).mean(-1),
         "j_err_g": (j - jg).norm(dim=-1).mean(-1),
         "v_err_l": (rel(v, j) - rel(vg, jg)).norm(dim=-1).mean(-1),
         "v_err_g": (v - vg).norm(dim=-1).mean(-1),
@@ -54,7 +59,7 @@ def _forward(model: torch.nn.Module, pts: torch.Tensor, mask: torch.Tensor, abla
     if not mirror:
         return run(pts, mask)
     B, F = len(pts), FLIP_WORLD.to(pts)
-    out = run(torch.cat([pts, pts @ F]), torch.cat([mask, mask]))
+    out = run(*with_mirror(pts, mask))
     joints, R = mirror_average(out["joints"], out["rotations"])
     return {"joints": joints, "rotations": R, "transl": (out["transl"][:B] + out["transl"][B:] @ F) / 2,
             "betas": (out["betas"][:B] + out["betas"][B:]) / 2}
@@ -85,9 +90,9 @@ def evaluate(model: torch.nn.Module, windows: Windows, body: BodyModel, ablate: 
             _, vg = _posed(body, R_gt, b["betas"], pelvis_gt)
             e = _errors(j, b["joints"], v, vg)
             if per_joint:
-                rel = ((j - j[:, :, :1]) - (b["joints"] - b["joints"][:, :, :1])).norm(dim=-1)
+                rel = _local_joint_err(j, b["joints"])
                 e |= {f"j_err_l_{name}": rel[..., k] for k, name in enumerate(JOINT_NAMES)}
-        e["sparkle_j_err_l"] = ((out["joints"] - out["joints"][:, :, :1]) - (b["joints"] - b["joints"][:, :, :1])).norm(dim=-1).mean(-1)
+        e["sparkle_j_err_l"] = _local_joint_err(out["joints"], b["joints"]).mean(-1)
         e["sparkle_j_err_g"] = (out["joints"] - b["joints"]).norm(dim=-1).mean(-1)
         aa = matrix_to_axis_angle(out["rotations"].reshape(-1, 3, 3)).reshape(B * T, -1)
         e["ang_err"] = rotation_angle_deg(aa, pose_gt.reshape(B * T, -1)).reshape(B, T, NUM_JOINTS).mean(-1)
