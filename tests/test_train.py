@@ -239,6 +239,11 @@ def test_eval_sparkle_simulates_the_held_out_shard_the_run_trained_beside(tmp_pa
     assert r.returncode == 0, r.stderr
     ours, theirs = data.read([tmp_path / "fresh" / "val_0.npz"]), data.read([tmp_path / "s" / "data" / "val_0.npz"])
     assert sorted(ours) == sorted(theirs) and all(np.array_equal(ours[k], theirs[k]) for k in ours)
+    model, meta = checkpoint.load(run)  # a checkpoint that records no data settings is refused by name
+    bare = checkpoint.write(tmp_path / "bare.pt", model, {k: v for k, v in meta.items() if k != "data"})
+    r = subprocess.run([*cmd[:3], str(bare), "--data", str(tmp_path / "none"), *cmd[6:]], capture_output=True, text=True)
+    assert r.returncode == 1 and "records no data settings" in r.stderr and "val_0.npz" in r.stderr
+    assert not (tmp_path / "none" / "val_0.npz").exists()
 
 
 def test_init_fine_tunes_from_a_checkpoint_carrying_its_step_count(tmp_path):
