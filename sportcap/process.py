@@ -46,6 +46,7 @@ class PoseConfig:
     temporal: bool = True
     accel_weight: float = 0.1
     mirror: bool = True
+    blend: bool = True
 
     @property
     def checkpoint_path(self) -> Path:
@@ -58,6 +59,7 @@ _POSE_SCHEMA = {
     "enabled": Optional(bool), "checkpoint": Optional(str), "stride": Optional(Number(0, 1000, integer=True)),
     "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
     "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
+    "blend": Optional(bool),
 }
 
 
@@ -141,9 +143,9 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     if config.pose.enabled:
         model, meta = load_pose_model(config.pose)
         pc = config.pose
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror))
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend))
         pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
-                     "stride": capture.config.step, "temporal": pc.temporal}
+                     "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend}
         if config.meshes:
             from sportcap.body.model import load_body_model
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from sportcap.body.lbs import posed_joints, rotation_mean
+from sportcap.body.lbs import nearest_rotation, posed_joints, rotation_mean
 from sportcap.body.skeleton import PARENTS
 from sportcap.export import FrameResult
 from sportcap.motion import library
@@ -115,10 +115,13 @@ def _run(model, cfg, frames):
 
 
 def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model):
+    central, pending, _ = _run(model, CaptureConfig(window=8, temporal=True, blend=False), _frames())
+    assert [r.frame for r in central] == list(range(21))
+    assert pending <= 8 - (8 - 4) // 2  # at most T - (T - S) / 2 frames held back
     cfg = CaptureConfig(window=8, temporal=True)
     out, pending, cap = _run(model, cfg, _frames())
     assert [r.frame for r in out] == list(range(21))
-    assert pending <= 8 - (8 - 4) // 2  # at most T - (T - S) / 2 frames held back
+    assert pending <= 8 - 1  # blended: a frame leaves when the last window it is in has run
     assert cap.forward_calls == 6  # blocks of 4 frames: one batched forward each
     for r in out:
         k = len(r.track_ids)
@@ -128,11 +131,11 @@ def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model):
     r = out[10]
     assert np.all(np.abs(r.skeletons[:, :, 0].mean(1) - r.position[:, 0]) < 5.0)
     # one betas per track: the running mean, the same in every row of a frame's track
-    assert np.allclose(out[2].bodies.betas[0], out[1].bodies.betas[0])
+    assert np.allclose(out[5].bodies.betas[0], out[2].bodies.betas[0])  # frames 2-5 leave with window 1
 
 
 def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(model):
-    cfg = CaptureConfig(window=8, temporal=False)
+    cfg = CaptureConfig(window=8, temporal=False, blend=False)
     a, _, _ = _run(model, cfg, _frames())
     b, _, _ = _run(model, cfg, _frames())
     for x, y in zip(a, b):
@@ -206,11 +209,14 @@ def test_a_track_without_points_in_its_window_is_nan(model):
     frames = list(_frames())
     for r, p in frames[:10]:  # track 2 is reported from frame 5 but no sensor saw it before frame 10
         p.pop(2, None)
-    out, _, _ = _run(model, CaptureConfig(window=8), frames)
-    r = out[6]
-    row = r.track_ids.tolist().index(2)
-    assert np.isnan(r.skeletons[row]).all() and np.isnan(r.bodies.transl[row]).all()
-    assert np.isfinite(np.delete(r.skeletons, row, 0)).all()
+    for blend in (False, True):
+        out, _, _ = _run(model, CaptureConfig(window=8, blend=blend), frames)
+        r = out[5]  # in windows 0 (frames -2..5) and 1 (2..9)
+        row = r.track_ids.tolist().index(2)
+        assert np.isnan(r.skeletons[row]).all() and np.isnan(r.bodies.transl[row]).all()
+        assert np.isfinite(np.delete(r.skeletons, row, 0)).all()
+    # blended, frame 6 is in window 2 too (frames 6..13), which saw track 2 from frame 10
+    assert np.isfinite(out[6].skeletons).all()
 
 
 def test_pack_samples_big_rows_and_keeps_valid_points_first():
@@ -241,6 +247,29 @@ def test_the_direct_baseline_captures_through_the_same_pipeline(body):
 
 def _rot(aa):
     return Rotation.from_rotvec(np.asarray(aa, np.float64).reshape(-1, 3)).as_matrix()
+
+
+def test_capture_blends_the_windows_a_frame_is_in_by_its_place_in_each(model):
+    cfg = CaptureConfig(window=8, temporal=False)
+    out, _, _ = _run(model, cfg, _frames())
+    frames = list(_frames())
+    # frame 5 is the last of window 0 (frames -2..5, weight 1/8) and the fourth of window 1 (2..9, 7/8)
+    win = lambda lo: [frames[i][1] if i >= 0 else {} for i in range(lo, lo + 8)]  # noqa: E731
+    ests = []
+    for lo in (-2, 2):
+        pts, mask = _pack([1, 2], win(lo), 256)
+        ests.append(estimate(model, torch.from_numpy(pts), torch.from_numpy(mask), mirror=cfg.mirror))
+    r = out[5]
+    for row, tid in enumerate(r.track_ids.tolist()):
+        want = (ests[0].joints[tid - 1, 7] + 7 * ests[1].joints[tid - 1, 3]) / 8
+        assert np.allclose(r.skeletons[row], want, atol=1e-5), tid
+        R = [Rotation.from_rotvec(e.global_orient[tid - 1, p]).as_matrix() for e, p in zip(ests, (7, 3))]
+        mean = nearest_rotation(torch.from_numpy(R[0] + 7 * R[1])).numpy()  # their weighted chordal mean
+        assert np.allclose(Rotation.from_rotvec(r.bodies.global_orient[row]).as_matrix(), mean, atol=1e-4), tid
+    # frame 0 is in window 0 only (no window starts before the log): that window's body
+    pts, mask = _pack([1], win(-2), 256)
+    first = estimate(model, torch.from_numpy(pts), torch.from_numpy(mask), mirror=cfg.mirror)
+    assert np.allclose(out[0].skeletons[0], first.joints[0, 2], atol=1e-5)
 
 
 def test_rotation_mean_is_halfway_and_a_rotation():

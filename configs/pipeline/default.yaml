@@ -13,9 +13,12 @@ pose:
   # Sparkle on every confirmed track's points; writes bodies.npz and skeletons in both viewers.
   # checkpoint: path/to/sparkle.pt   # default sportcap/sparkle/assets/sparkle_cpu.pt
   enabled: true
-  # Frames between network windows (0: half the checkpoint's window); each frame's result comes
-  # from the window it is most central in, so frames leave the stage up to a window later.
+  # Frames between network windows (0: half the checkpoint's window), so each frame is in
+  # window / stride windows; frames leave the stage up to a window later.
   stride: 0
+  # A frame's body: the mean of the windows it is in, weighted by its place in each (the middle
+  # counts most; rotations by their chordal mean). false: the window it is most central in.
+  blend: true
   # Points per track and frame given to the network (farthest point sampled beyond).
   max_points: 256
   # The temporal step after the network: each window's joints smoothed (acceleration weight, in

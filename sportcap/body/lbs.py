@@ -98,19 +98,30 @@ def matrix_to_quaternion(R: torch.Tensor) -> torch.Tensor:
     return torch.where(q[..., :1] < 0, -q, q)
 
 
+def nearest_rotation(M: torch.Tensor) -> torch.Tensor:
+    """The rotation nearest M in Frobenius norm: U diag(1, 1, det(U V^T)) V^T from the SVD of M
+    (Umeyama), so never a reflection. Of a (weighted) sum of rotations it is their chordal mean.
+
+    Args:
+        M: ... x 3 x 3.
+    Returns:
+        ... x 3 x 3 rotation matrices.
+    """
+    U, _, Vt = torch.linalg.svd(M)
+    d = torch.linalg.det(U @ Vt)
+    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), torch.sign(d)], -1))
+    return U @ D @ Vt
+
+
 def rotation_mean(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
-    """The chordal mean of two rotations: the rotation nearest (R_a + R_b) / 2 in Frobenius norm.
+    """The chordal mean of two rotations (nearest_rotation of R_a + R_b).
 
     Args:
         R_a, R_b: ... x 3 x 3 rotation matrices.
     Returns:
-        ... x 3 x 3: U diag(1, 1, det(U V^T)) V^T from the SVD of R_a + R_b (Umeyama), so never a
-        reflection. Exact halfway for two rotations less than 180 degrees apart.
+        ... x 3 x 3: exact halfway for two rotations less than 180 degrees apart.
     """
-    U, _, Vt = torch.linalg.svd(R_a + R_b)
-    d = torch.linalg.det(U @ Vt)
-    D = torch.diag_embed(torch.stack([torch.ones_like(d), torch.ones_like(d), torch.sign(d)], -1))
-    return U @ D @ Vt
+    return nearest_rotation(R_a + R_b)
 
 
 def blend_shapes(betas: torch.Tensor, shape_disps: torch.Tensor) -> torch.Tensor:

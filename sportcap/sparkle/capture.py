@@ -6,11 +6,14 @@ frame's time along the track's velocity from its own time: the four sensors are 
 synchronised, and a frame's points span about 180 ms, in which a sprinter moves 1.6 m.
 
 `Capture` keeps the last T frames (T = the checkpoint's window) and, every S frames (the stride,
-T/2 by default), runs the network once on a batch of windows, one per track of the frames it
-finishes. Frame f's result comes from the window in which f is most central: blocks of S frames
-[bS, bS + S) are finished by the window [bS - (T - S)/2, bS - (T - S)/2 + T), so a frame leaves
-at most T - (T - S)/2 frames after it arrived. A track's frames without points (before it was
-born, lost, or past the log's end) are masked. Optionally the temporal step
+T/2 by default), runs the network once on a batch of windows, one per track: window b covers the
+frames [bS - L, bS - L + T), L = (T - S) // 2. With `blend` (the default) a frame's body is the
+mean of every window it is in, weighted by its place in each (a triangular window, overlap-add's:
+the middle frames, which the GRU sees from both sides, count most; rotations by their chordal
+mean), and it leaves when its last window has run, at most T frames after it arrived. Without,
+a frame's body is that of the window it is most central in (block [bS, bS + S) from window b),
+at most T - L frames later. A track's frames without points (before it was born, lost, or past
+the log's end) are masked. Optionally the temporal step
 (sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths, between the
 network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton.
 
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, nearest_rotation
 from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
 from sportcap.sparkle import temporal
@@ -39,7 +43,8 @@ class CaptureConfig:
     """window: frames per network window (the checkpoint's meta "window"); stride: frames between
     windows (0: window // 2); max_points: points per track and frame the network gets (farthest
     point sampled beyond); temporal: run the temporal step, with its acceleration weight; mirror:
-    average each window's body with its mirror image's (sparkle.estimate.mirror_average)."""
+    average each window's body with its mirror image's (sparkle.estimate.mirror_average); blend:
+    a frame's body is the weighted mean of the windows it is in, not its central window's."""
 
     window: int = 8
     stride: int = 0
@@ -47,6 +52,7 @@ class CaptureConfig:
     temporal: bool = True
     accel_weight: float = 0.1
     mirror: bool = True
+    blend: bool = True
 
     def __post_init__(self):
         if self.window < 1:
@@ -90,10 +96,13 @@ class Capture:
 
     def __init__(self, model: torch.nn.Module, config: CaptureConfig):
         self.model, self.config = model, config
-        self._frames: deque[tuple[FrameResult, dict[int, np.ndarray]]] = deque()
+        # each frame: (result, points, {track id: weighted sums of its windows' bodies})
+        self._frames: deque[tuple[FrameResult, dict[int, np.ndarray], dict[int, dict[str, np.ndarray]]]] = deque()
         self._first = 0  # index of the first frame in the buffer
-        self._block = 0  # next block of `step` frames to finish
+        self._block = 0  # next window to run
         self._betas: dict[int, tuple[np.ndarray, int]] = {}  # track id -> (sum of window betas, windows)
+        T = config.window  # triangular weights, highest in the middle; windows overlapping by half sum to 1
+        self._weight = 1 - np.abs(np.arange(T) + 0.5 - T / 2) / (T / 2) if config.blend else None
         self.forward_calls = 0
 
     @property
@@ -107,32 +116,44 @@ class Capture:
 
     def push(self, result: FrameResult, points: dict[int, np.ndarray]) -> list[FrameResult]:
         """Add the next frame; returns the frames whose windows are now complete (maybe none)."""
-        self._frames.append((result, points))
+        self._frames.append((result, points, {}))
         out = []
         while self._first + len(self._frames) >= self._window_start(self._block) + self.config.window:
             out += self._finish_block()
         return out
 
     def flush(self) -> list[FrameResult]:
-        """The frames still waiting for their window (run with the missing future masked)."""
+        """The frames still waiting for their windows (run with the missing future masked)."""
         out = []
-        while self._block * self.config.step < self._first + len(self._frames):
+        while self._done_start(self._block) < self._first + len(self._frames):
             out += self._finish_block()
         return out
 
     def _window_start(self, block: int) -> int:
         return block * self.config.step - self._lead
 
+    def _done_start(self, block: int) -> int:
+        """The first of the `step` frames that window `block` is the last to reach."""
+        return self._window_start(block) if self.config.blend else block * self.config.step
+
     def _finish_block(self) -> list[FrameResult]:
         S, T = self.config.step, self.config.window
         start = self._window_start(self._block)
         frames = [self._frame(i) for i in range(start, start + T)]
-        block = [i - start for i in range(self._block * S, self._block * S + S) if frames[i - start] is not None]
-        ids = sorted({int(t) for i in block for t in frames[i][0].track_ids})
+        done = [i - start for i in range(self._done_start(self._block), self._done_start(self._block) + S)
+                if frames[i - start] is not None]
+        takers = [i for i in range(T) if frames[i] is not None] if self.config.blend else done
+        ids = sorted({int(t) for i in takers for t in frames[i][0].track_ids})
         ids = [t for t in ids if any(f is not None and t in f[1] for f in frames)]
-        est = self._run(ids, [f[1] if f is not None else {} for f in frames]) if ids else None
-        row = {t: k for k, t in enumerate(ids)}
-        out = [_attach(frames[i][0], row, est, i) for i in block]
+        if ids:
+            est = self._run(ids, [f[1] if f is not None else {} for f in frames])
+            row = {t: k for k, t in enumerate(ids)}
+            for i in takers:
+                w = 1.0 if self._weight is None else self._weight[i]
+                for tid in frames[i][0].track_ids.tolist():
+                    if int(tid) in row:
+                        _add(frames[i][2].setdefault(int(tid), {}), est, row[int(tid)], i, w)
+        out = [self._emit(frames[i][0], frames[i][2]) for i in done]
         self._block += 1
         while self._frames and self._first < self._window_start(self._block):
             self._frames.popleft()
@@ -144,7 +165,8 @@ class Capture:
         return self._frames[j] if 0 <= j < len(self._frames) else None
 
     def _run(self, ids: list[int], window: list[dict[int, np.ndarray]]) -> dict[str, np.ndarray]:
-        """One forward call for the windows of `ids`: arrays B x T x ... (see BodyEstimate)."""
+        """One forward call for the windows of `ids`: arrays B x T x ... (see BodyEstimate), the
+        rotations as B x T x 24 x 3 x 3 matrices and the pelvis as `rest` = transl + betas' part."""
         cfg = self.config
         pts, mask = _pack(ids, window, cfg.max_points)
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
@@ -152,15 +174,40 @@ class Capture:
         est = estimate(self.model, pts[..., :3], torch.from_numpy(mask), smooth=smooth,
                        sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None, mirror=cfg.mirror)
         self.forward_calls += 1
-        # one shape per track: the running mean of its windows' betas, transl moved to match it
-        betas = np.empty_like(est.betas)
-        for k, t in enumerate(ids):
+        for k, t in enumerate(ids):  # one shape per track: the running mean of its windows' betas
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
             self._betas[t] = (total + est.betas[k], n + 1)
-            betas[k] = self._betas[t][0] / (n + 1)
-        transl = est.transl + ((est.betas - betas).astype(np.float64) @ self.pelvis_dirs.T)[:, None]  # J0 is linear in betas
-        return {"joints": est.joints, "anchors": est.anchors, "global_orient": est.global_orient, "body_pose": est.body_pose,
-                "betas": betas, "transl": transl, "joint_confidence": est.joint_confidence}
+        aa = np.concatenate([est.global_orient, est.body_pose], -1).reshape(*est.joints.shape[:2], NUM_JOINTS, 3)
+        R = batch_rodrigues(torch.from_numpy(aa.astype(np.float64)).reshape(-1, 3)).reshape(*aa.shape, 3).numpy()
+        rest = est.transl + est.betas.astype(np.float64)[:, None] @ self.pelvis_dirs.T  # J0 is linear in betas
+        return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
+
+    def _emit(self, result: FrameResult, sums: dict[int, dict[str, np.ndarray]]) -> FrameResult:
+        """The frame with its tracks' bodies: the weighted means of their windows' (NaN for none)."""
+        K = len(result.track_ids)
+        shapes = {"joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "anchors"}}
+        arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in shapes.items()}
+        rows = [(i, sums[int(t)]) for i, t in enumerate(result.track_ids.tolist()) if int(t) in sums]
+        if rows:
+            R = torch.from_numpy(np.stack([acc["R"] for _, acc in rows]))  # weighted sums: scale does not move the nearest rotation
+            aa = matrix_to_axis_angle(nearest_rotation(R).reshape(-1, 3, 3)).numpy().reshape(len(rows), -1)
+            for (i, acc), pose in zip(rows, aa):
+                total, n = self._betas[int(result.track_ids[i])]
+                betas = total / n
+                w = acc["w"]
+                for name, value in (("joints", acc["joints"] / w), ("anchors", acc["anchors"] / w), ("global_orient", pose[:3]),
+                                    ("body_pose", pose[3:]), ("betas", betas), ("transl", acc["rest"] / w - self.pelvis_dirs @ betas),
+                                    ("joint_confidence", acc["joint_confidence"] / w)):
+                    arrays[name][i] = value
+        joints = arrays.pop("joints")
+        return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))
+
+
+def _add(acc: dict[str, np.ndarray], est: dict[str, np.ndarray], k: int, t: int, w: float) -> None:
+    """Add w x window row k's frame t to a track's running sums (float64)."""
+    for name, value in est.items():
+        acc[name] = acc.get(name, 0.0) + w * np.asarray(value[k, t], np.float64)
+    acc["w"] = acc.get("w", 0.0) + w
 
 
 def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) -> tuple[np.ndarray, np.ndarray]:
@@ -191,17 +238,3 @@ def _pack(ids: list[int], window: list[dict[int, np.ndarray]], max_points: int) 
         for i, (b, t) in enumerate(big):
             pts[b, t], mask[b, t] = picked[i], True
     return pts, mask
-
-
-def _attach(result: FrameResult, row: dict[int, int], est: dict[str, np.ndarray] | None, t: int) -> FrameResult:
-    """The frame with its tracks' rows of window frame t (NaN for tracks not estimated)."""
-    K = len(result.track_ids)
-    shapes = {"joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "anchors"}}
-    arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in shapes.items()}
-    for i, tid in enumerate(np.asarray(result.track_ids).tolist()):
-        k = row.get(int(tid))
-        if k is not None and est is not None:
-            for name, a in arrays.items():
-                a[i] = est[name][k] if name == "betas" else est[name][k, t]
-    joints = arrays.pop("joints")
-    return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))
