@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, nearest_rotation
+from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
 from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
 from sportcap.sparkle import temporal
@@ -101,8 +101,10 @@ class Capture:
         self._first = 0  # index of the first frame in the buffer
         self._block = 0  # next window to run
         self._betas: dict[int, tuple[np.ndarray, int]] = {}  # track id -> (sum of window betas, windows)
-        T = config.window  # triangular weights, highest in the middle; windows overlapping by half sum to 1
-        self._weight = 1 - np.abs(np.arange(T) + 0.5 - T / 2) / (T / 2) if config.blend else None
+        # triangular weights, highest in the middle; windows overlapping by half sum to 1 (unblended,
+        # a frame takes one window and its weight cancels)
+        T = config.window
+        self._weight = 1 - np.abs(np.arange(T) + 0.5 - T / 2) / (T / 2)
         self.forward_calls = 0
 
     @property
@@ -143,16 +145,15 @@ class Capture:
         done = [i - start for i in range(self._done_start(self._block), self._done_start(self._block) + S)
                 if frames[i - start] is not None]
         takers = [i for i in range(T) if frames[i] is not None] if self.config.blend else done
-        ids = sorted({int(t) for i in takers for t in frames[i][0].track_ids})
+        ids = sorted({t for i in takers for t in frames[i][0].track_ids.tolist()})
         ids = [t for t in ids if any(f is not None and t in f[1] for f in frames)]
         if ids:
             est = self._run(ids, [f[1] if f is not None else {} for f in frames])
             row = {t: k for k, t in enumerate(ids)}
             for i in takers:
-                w = 1.0 if self._weight is None else self._weight[i]
                 for tid in frames[i][0].track_ids.tolist():
-                    if int(tid) in row:
-                        _add(frames[i][2].setdefault(int(tid), {}), est, row[int(tid)], i, w)
+                    if tid in row:
+                        _add(frames[i][2].setdefault(tid, {}), est, row[tid], i, self._weight[i])
         out = [self._emit(frames[i][0], frames[i][2]) for i in done]
         self._block += 1
         while self._frames and self._first < self._window_start(self._block):
@@ -166,7 +167,7 @@ class Capture:
 
     def _run(self, ids: list[int], window: list[dict[int, np.ndarray]]) -> dict[str, np.ndarray]:
         """One forward call for the windows of `ids`: arrays B x T x ... (see BodyEstimate), the
-        rotations as B x T x 24 x 3 x 3 matrices and the pelvis as `rest` = transl + betas' part."""
+        rotations as matrices and the pelvis as `rest` = transl + betas' part."""
         cfg = self.config
         pts, mask = _pack(ids, window, cfg.max_points)
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
@@ -177,22 +178,20 @@ class Capture:
         for k, t in enumerate(ids):  # one shape per track: the running mean of its windows' betas
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
             self._betas[t] = (total + est.betas[k], n + 1)
-        aa = np.concatenate([est.global_orient, est.body_pose], -1).reshape(*est.joints.shape[:2], NUM_JOINTS, 3)
-        R = batch_rodrigues(torch.from_numpy(aa.astype(np.float64)).reshape(-1, 3)).reshape(*aa.shape, 3).numpy()
         rest = est.transl + est.betas.astype(np.float64)[:, None] @ self.pelvis_dirs.T  # J0 is linear in betas
-        return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
+        return {"joints": est.joints, "anchors": est.anchors, "R": est.rotations, "rest": rest, "joint_confidence": est.joint_confidence}
 
     def _emit(self, result: FrameResult, sums: dict[int, dict[str, np.ndarray]]) -> FrameResult:
         """The frame with its tracks' bodies: the weighted means of their windows' (NaN for none)."""
         K = len(result.track_ids)
         shapes = {"joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "anchors"}}
         arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in shapes.items()}
-        rows = [(i, sums[int(t)]) for i, t in enumerate(result.track_ids.tolist()) if int(t) in sums]
+        rows = [(i, t, sums[t]) for i, t in enumerate(result.track_ids.tolist()) if t in sums]
         if rows:
-            R = torch.from_numpy(np.stack([acc["R"] for _, acc in rows]))  # weighted sums: scale does not move the nearest rotation
+            R = torch.from_numpy(np.stack([acc["R"] for _, _, acc in rows]))  # weighted sums: scale does not move the nearest rotation
             aa = matrix_to_axis_angle(nearest_rotation(R).reshape(-1, 3, 3)).numpy().reshape(len(rows), -1)
-            for (i, acc), pose in zip(rows, aa):
-                total, n = self._betas[int(result.track_ids[i])]
+            for (i, tid, acc), pose in zip(rows, aa):
+                total, n = self._betas[tid]
                 betas = total / n
                 w = acc["w"]
                 for name, value in (("joints", acc["joints"] / w), ("anchors", acc["anchors"] / w), ("global_orient", pose[:3]),

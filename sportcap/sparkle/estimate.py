@@ -34,6 +34,7 @@ class BodyEstimate:
     betas: np.ndarray  # B x 10
     transl: np.ndarray  # B x T x 3 (SMPL transl: pelvis = rest pelvis(betas) + transl)
     joint_confidence: np.ndarray  # B x T x 24 in [0, 1]
+    rotations: np.ndarray  # B x T x 24 x 3 x 3: global_orient and body_pose as matrices
 
 
 def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS, sensor_xy: torch.Tensor | None = None):
@@ -162,4 +163,4 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     rest_pelvis = model.pelvis_template + betas @ model.pelvis_dirs[:, : betas.shape[1]].T  # B x 3
     transl = joints[:, :, 0] - rest_pelvis[:, None]
     f = lambda x: x.float().cpu().numpy()  # noqa: E731
-    return BodyEstimate(f(joints), f(anchors), f(aa[..., :3]), f(aa[..., 3:]), f(betas), f(transl), f(confidence))
+    return BodyEstimate(f(joints), f(anchors), f(aa[..., :3]), f(aa[..., 3:]), f(betas), f(transl), f(confidence), f(R))
