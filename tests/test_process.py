@@ -103,6 +103,18 @@ def test_not_a_log_and_bad_config(session, tmp_path):
     assert r.returncode == 1 and "min_hitz" in r.stderr and "p.yaml" in r.stderr
 
 
+def test_pose_blend_is_a_validated_config_key(tmp_path):
+    from sportcap.process import PipelineConfig
+
+    cfg = tmp_path / "p.yaml"
+    cfg.write_text("pose:\n  blend: false\n")
+    assert PipelineConfig.load(cfg).pose.blend is False and PipelineConfig.load(None).pose.blend is True
+    cfg.write_text("pose:\n  blend: 2\n")
+    with pytest.raises(ValueError) as e:
+        PipelineConfig.load(cfg)
+    assert str(e.value).startswith(f"{cfg}: pose.blend: expected true or false") and "\n" not in str(e.value)
+
+
 def _sweep(sensor, stamp, n=50, nan=0):
     pts = np.random.default_rng(stamp).normal(0, 1, (n, 3)).astype(np.float32) + np.float32(10)
     pts[:nan] = np.nan
