@@ -356,6 +356,17 @@ def test_weights_trained_on_other_anchors_are_refused_or_fine_tuned_onto_these(t
     assert meta["init"]["steps"] == 2 and meta["init"]["restart_schedule"] is True
 
 
+def test_a_resumed_fine_tune_keeps_its_parent_in_the_meta(tmp_path):
+    # Regression: resuming OUT/last.pt of an --init run wrote a checkpoint whose meta had init None.
+    parent = train(_config(tmp_path, steps=2), tmp_path / "p", progress=False)
+    data_dir = tmp_path / "p" / "data"
+    train(_config(tmp_path, steps=2), tmp_path / "f", data_dir=data_dir, progress=False, init=parent, restart_schedule=True)
+    _, meta = checkpoint.load(train(_config(tmp_path, steps=3), tmp_path / "f", data_dir=data_dir, progress=False))
+    assert meta["steps"] == 3
+    assert meta["init"] == {"checkpoint": str(parent), "steps": 2, "commit": checkpoint.load(parent)[1]["commit"],
+                            "restart_schedule": True}
+
+
 def test_an_older_checkpoint_format_is_refused_by_name(tmp_path):
     # Format-1 weights were trained on uncentred frames: loading them would run, wrongly.
     old = tmp_path / "old.pt"

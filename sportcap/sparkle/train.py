@@ -131,9 +131,12 @@ def _lr(step: int, cfg: dict) -> float:
 
 
 def _git_commit() -> str:
+    """HEAD's short hash, "+dirty" when tracked files differ from it ("unknown" outside a checkout)."""
+    git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True, timeout=5,  # noqa: E731
+                                    cwd=Path(__file__).parent).stdout.strip()
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                              cwd=Path(__file__).parent).stdout.strip() or "unknown"
+        head = git("rev-parse", "--short", "HEAD")
+        return (head + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")) if head else "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -166,6 +169,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         checkpoint.load_weights(model, obj["state_dict"], last)
         opt.load_state_dict(obj["train_state"]["optimizer"])
         step, history = obj["train_state"]["step"], obj["train_state"]["history"]
+        started_from = obj["train_state"].get("init")  # regression: a resumed fine-tune lost its parent
         print(f"resumed {display_path(last)} at step {step}", flush=True)
     elif init is not None:
         obj = checkpoint.read(init, device)
@@ -187,6 +191,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     body = BodyModel(body_data)
     loss_fn = losses if cfg.kind == "sparkle" else baseline_losses
     weights = LOSS_WEIGHTS | {"smpl_joints": t["smpl_joints_weight"]}
+    commit = _git_commit()  # the code the run starts from (a long run's tree may move on under it)
     t0, step0, log = time.monotonic(), step, (out / "log.jsonl").open("a")
     while step < t["steps"]:
         model.train()
@@ -216,12 +221,13 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
             log.flush()
             print(f"  val @ {step}: network joints J Err(L) {m['sparkle_j_err_l']:.1f} mm, (G) {m['sparkle_j_err_g']:.1f} mm; Ang Err {m['ang_err']:.1f} deg", flush=True)
         if step % t["checkpoint_every"] == 0 or step == t["steps"]:
-            checkpoint.write(last, model, {"step": step}, {"optimizer": opt.state_dict(), "step": step, "history": history})
+            checkpoint.write(last, model, {"step": step}, {"optimizer": opt.state_dict(), "step": step, "history": history,
+                                                          "init": started_from})
     final = evaluate(model, va, body.to(device)) | {"within_30m": evaluate(model, va, body.to(device), max_distance_m=30.0)}
     meta = {
         "kind": cfg.kind, "config": cfg.source, "parameters": n_params, "steps": step, "window": cfg.data["window"],
         "data_version": data.DATA_VERSION, "data": cfg.data, "train": t, "val": final, "history": history,
-        "device": device, "torch": str(torch.__version__), "commit": _git_commit(), "body_model": body_data.meta.get("source", ""),
+        "device": device, "torch": str(torch.__version__), "commit": commit, "body_model": body_data.meta.get("source", ""),
         "train_seconds_this_run": round(time.monotonic() - t0, 1), "init": started_from,
     }
     path = checkpoint.write(out / "model.pt", model.cpu(), meta)
