@@ -241,3 +241,49 @@ def test_frames_a_track_spends_on_another_player_are_broken_down_apart(truth, tm
     assert off["n"] == 12 and off["j_err_g"] > 10_000  # the other player's body, 12 m away
     code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--gate", "5")
     assert "| track off its player in the frame | 12 |" in out
+
+
+def test_pose_oracles_put_each_part_right_in_turn(truth, tmp_path):
+    """tools/pose_oracles.py: with the true rotations and shape only the translation's error is
+    left; on the true pelvis nothing is."""
+    import subprocess
+    import sys
+
+    from scipy.spatial.transform import Rotation
+
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt, offset=(0.06, -0.08, 0.0))  # 100 mm off
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    arrays["global_orient"] = (Rotation.from_euler("z", 60, degrees=True)
+                               * Rotation.from_rotvec(arrays["global_orient"].reshape(-1, 3))).as_rotvec().reshape(3, T, 3).astype(np.float32)
+    arrays["body_pose"][..., 45:48] += 0.5  # a shoulder off
+    arrays["betas"] = arrays["betas"] + 1.0  # other proportions
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    cmd = [sys.executable, "tools/pose_oracles.py", "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    rows = {k: v["all"] for k, v in json.loads(done.stdout).items()}
+    assert rows["as captured"]["j_err_l"] > 20 and rows["as captured"]["heading_err"] > 59
+    assert rows["true global orientation"]["heading_err"] < 0.1 and rows["true global orientation"]["j_err_l"] > 1
+    # the body was only turned about the vertical: facing it back undoes that exactly
+    assert rows["true heading"]["heading_err"] < 0.1
+    assert abs(rows["true heading"]["ang_err"] - rows["true global orientation"]["ang_err"]) < 0.05
+    assert rows["all true rotations"]["ang_err"] < 0.1 and rows["all true rotations"]["j_err_l"] > 1  # the shape is off
+    s = rows["all true rotations and shape"]
+    assert s["j_err_l"] < 0.5 and s["v_err_l"] < 0.5 and s["ang_err"] < 0.1
+    # the exact body on the captured pelvis: every joint and vertex off by the same translation
+    assert s["j_err_g"] > 50 and abs(s["j_err_g"] - s["v_err_g"]) < 0.5
+    assert rows["true pelvis"]["j_err_g"] < rows["as captured"]["j_err_g"]
+    # the true pelvis, then the true rotations and shape (which keep the pelvis): exact
+    code = ("import sys, json; sys.path.insert(0, 'tools'); import pose_oracles as o; "
+            "from sportcap.body.model import load_body_model; from sportcap.evaluate.pose import read_ground_truth, evaluate_pose, sensor_positions; "
+            "from sportcap.export.bodies import read_bodies; "
+            f"gt = read_ground_truth({str(folder / 'gt.npz')!r}); pred = read_bodies({str(pred / 'bodies.npz')!r}); b = load_body_model(); "
+            "q = o.oracle_bodies(gt, o.oracle_bodies(gt, pred, {7: 2, 9: 3, 12: 1}, b)['true pelvis'], {7: 2, 9: 3, 12: 1}, b)['all true rotations and shape']; "
+            f"print(json.dumps(evaluate_pose(gt, q, sensor_positions({str(folder / 'gt.npz')!r}), body_model=b)['all']))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    exact = json.loads(done.stdout.strip().splitlines()[-1])
+    assert exact["j_err_g"] < 0.5 and exact["v_err_g"] < 0.5 and exact["j_err_l"] < 0.5
