@@ -367,6 +367,19 @@ def test_a_resumed_fine_tune_keeps_its_parent_in_the_meta(tmp_path):
                             "restart_schedule": True}
 
 
+def test_weights_saved_with_other_model_settings_are_refused_naming_the_setting(tmp_path):
+    # Regression: view-aligned weights fine-tuned with --init under a config without
+    # model.view_align=true loaded (no weight changes shape) and were retrained on another input frame.
+    parent = train(_config(tmp_path, steps=2), tmp_path / "p", progress=False)
+    aligned = _config(tmp_path, steps=2, model=SMALL[:-1] + ", view_align: true}")
+    with pytest.raises(checkpoint.CheckpointError, match=r"model.pt: saved with model.view_align=false, this run's config has "
+                                                         r"true \(--set model.view_align=false to go on from it\)"):
+        train(aligned, tmp_path / "f", data_dir=tmp_path / "p" / "data", progress=False, init=parent, restart_schedule=True)
+    with pytest.raises(checkpoint.CheckpointError, match=r"last.pt: saved with model.view_align=false"):  # resuming too
+        train(aligned, tmp_path / "p", progress=False)
+    assert not (tmp_path / "f" / "model.pt").exists()
+
+
 def test_an_older_checkpoint_format_is_refused_by_name(tmp_path):
     # Format-1 weights were trained on uncentred frames: loading them would run, wrongly.
     old = tmp_path / "old.pt"

@@ -17,7 +17,7 @@ import os
 import subprocess
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +130,19 @@ def _lr(step: int, cfg: dict) -> float:
     return cfg["lr"] * 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warm) / max(1, cfg["steps"] - warm))))
 
 
+def _check_same_settings(obj: dict, model: torch.nn.Module, path) -> None:
+    """Refuse weights saved with other model settings than this run's. Settings that change no
+    weight's shape (view_align, the input frame; the ablation switches) would load and train on
+    silently, and the run would relearn what the weights knew."""
+    plain = lambda cfg: json.loads(json.dumps(asdict(cfg)))  # tuples as lists, as saved  # noqa: E731
+    ours, theirs = plain(model.cfg), plain(type(model.cfg).from_dict(obj["config"]))  # defaults filled in
+    differ = [k for k in ours if ours[k] != theirs[k]]
+    if differ:
+        raise checkpoint.CheckpointError(f"{path}: saved with " + ", ".join(f"model.{k}={json.dumps(theirs[k])}" for k in differ)
+                                         + ", this run's config has " + ", ".join(json.dumps(ours[k]) for k in differ)
+                                         + " (" + " ".join(f"--set model.{k}={json.dumps(theirs[k])}" for k in differ) + " to go on from it)")
+
+
 def _git_commit() -> str:
     """HEAD's short hash, "+dirty" when tracked files differ from it ("unknown" outside a checkout)."""
     git = lambda *a: subprocess.run(["git", *a], capture_output=True, text=True, timeout=5,  # noqa: E731
@@ -166,6 +179,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     last = out / "last.pt"
     if resume and last.exists():
         obj = checkpoint.read(last, device)
+        _check_same_settings(obj, model, last)
         checkpoint.load_weights(model, obj["state_dict"], last)
         opt.load_state_dict(obj["train_state"]["optimizer"])
         step, history = obj["train_state"]["step"], obj["train_state"]["history"]
@@ -175,6 +189,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         obj = checkpoint.read(init, device)
         if obj["kind"] != ("sparkle" if cfg.kind == "sparkle" else "DirectRegression"):
             raise checkpoint.CheckpointError(f"{init}: a {obj['kind']} checkpoint cannot start a {cfg.kind} run")
+        _check_same_settings(obj, model, init)
         adopted = checkpoint.load_weights(model, obj["state_dict"], init, adopt_asset=True)
         if adopted:
             print(f"note: {display_path(init)} was trained with another body asset; fine-tuning onto this one "
