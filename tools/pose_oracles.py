@@ -15,8 +15,8 @@ Rows (each replaces only that part, in the frames where the track has a body):
 The truth is taken at each captured frame's stamp, as eval-pose interpolates it (rotations by
 slerp per joint, positions linearly), from the player eval-pose matched the track to. With the
 true rotations and shape on the true pelvis a body scores 0 (tests/test_eval_pose.py), so each
-row's gain over "as captured" is what that part costs; the parts interact (a spine rotation can make up for a pelvis tilt), so the
-gains do not add up.
+row's gain over "as captured" is what that part costs; the parts interact (a spine rotation can
+make up for a pelvis tilt), so the gains do not add up.
 """
 
 from __future__ import annotations
@@ -24,29 +24,20 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import load_body_model
-from sportcap.evaluate.pose import HEADLINE_M, evaluate_pose, interpolation, read_ground_truth, sensor_positions
+from sportcap.evaluate.pose import HEADLINE_M, evaluate_pose, interpolation, lerp, read_ground_truth, sensor_positions, slerp_rotvecs
 from sportcap.export.bodies import read_bodies
 
 ROWS = ("as captured", "true shape", "true heading", "true global orientation", "true local rotations", "all true rotations",
         "all true rotations and shape", "true pelvis")
 COLUMNS = (("j_err_l", "J Err(L) mm"), ("j_err_g", "J Err(G) mm"), ("v_err_l", "V Err(L) mm"), ("ang_err", "Ang Err deg"),
            ("heading_err", "heading err deg"))
-
-
-def slerp_at(aa: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Axis-angle rotations P x T x 3R at fractional frames (i, w from interpolation, Tp each)
-    -> P x Tp x 3R: per rotation, slerp from frame i towards i + 1 by w."""
-    P, T, R = aa.shape[0], aa.shape[1], aa.shape[2] // 3
-    r0 = Rotation.from_rotvec(aa[:, i].reshape(-1, 3))
-    r1 = Rotation.from_rotvec(aa[:, np.minimum(i + 1, T - 1)].reshape(-1, 3))
-    step = (r0.inv() * r1).as_rotvec() * np.broadcast_to(w[None, :, None], (P, len(i), R)).reshape(-1, 1)
-    return (r0 * Rotation.from_rotvec(step)).as_rotvec().reshape(P, len(i), 3 * R)
 
 
 def face_like(aa: np.ndarray, aa_true: np.ndarray) -> np.ndarray:
@@ -61,9 +52,10 @@ def oracle_bodies(gt: dict, pred: dict, matches: dict[int, int], body) -> dict[s
     """The prediction under each row of ROWS: bodies.npz arrays with the matched players' truth
     in place of the row's part. matches: track id -> player id (eval-pose's)."""
     i, w, _ = interpolation(gt["timestamps_ns"].astype(np.int64), pred["timestamps_ns"].astype(np.int64))
-    orient = slerp_at(np.nan_to_num(gt["global_orient"].astype(np.float64)), i, w)  # P Tp 3
-    pose = slerp_at(np.nan_to_num(gt["body_pose"].astype(np.float64)), i, w)  # P Tp 69
-    transl = (1 - w)[None, :, None] * gt["transl"][:, i] + w[None, :, None] * gt["transl"][:, np.minimum(i + 1, len(gt["timestamps_ns"]) - 1)]
+    i1 = np.minimum(i + 1, len(gt["timestamps_ns"]) - 1)
+    at = lambda aa: slerp_rotvecs(aa[:, i], aa[:, i1], w[None])  # noqa: E731  P x T x 3R at the captured stamps
+    orient, pose = at(np.nan_to_num(gt["global_orient"].astype(np.float64))), at(np.nan_to_num(gt["body_pose"].astype(np.float64)))
+    transl = lerp(gt["transl"].astype(np.float64), i, w)  # P Tp 3
     players = {int(p): n for n, p in enumerate(gt["player_ids"])} if "player_ids" in gt else {n + 1: n for n in range(len(gt["betas"]))}
     with torch.no_grad():
         pelvis_of = lambda b: body.rest_joints(torch.as_tensor(np.nan_to_num(b), dtype=torch.float32))[:, 0].double().numpy()  # noqa: E731
@@ -112,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pred", required=True, help="result folder of `sportcap process` (or its bodies.npz)")
     p.add_argument("--json", action="store_true", help="print the rows as one JSON object")
     args = p.parse_args(argv)
-    pred = f"{args.pred}/bodies.npz" if not args.pred.endswith(".npz") else args.pred
+    pred = str(Path(args.pred) / "bodies.npz") if Path(args.pred).is_dir() else args.pred
     torch.set_num_threads(1)
     try:
         rows = score(args.gt, pred)

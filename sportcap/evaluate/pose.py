@@ -116,10 +116,19 @@ def interpolation(gt_ns: np.ndarray, pred_ns: np.ndarray) -> tuple[np.ndarray, n
     return i, np.clip(w, 0.0, 1.0), inside
 
 
-def _lerp(a: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
+def lerp(a: np.ndarray, i: np.ndarray, w: np.ndarray) -> np.ndarray:
     """a P x T x ... at fractional frames -> P x Tp x ... (NaN where either neighbour is)."""
     shape = (1, -1) + (1,) * (a.ndim - 2)
     return (1 - w).reshape(shape) * a[:, i] + w.reshape(shape) * a[:, np.minimum(i + 1, a.shape[1] - 1)]
+
+
+def slerp_rotvecs(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Axis-angle rotations ... x 3R from a (w = 0) towards b (w = 1), each of the R rotations by
+    slerp; w broadcasts against the leading shape ... -> ... x 3R."""
+    lead, R = a.shape[:-1], a.shape[-1] // 3
+    r0, r1 = Rotation.from_rotvec(a.reshape(-1, 3)), Rotation.from_rotvec(b.reshape(-1, 3))
+    step = (r0.inv() * r1).as_rotvec() * np.broadcast_to(np.asarray(w)[..., None], (*lead, R)).reshape(-1, 1)
+    return (r0 * Rotation.from_rotvec(step)).as_rotvec().reshape(*lead, 3 * R)
 
 
 def clear_views(pelvis: np.ndarray, sensors: np.ndarray, radius: float = OCCLUDER_RADIUS_M) -> np.ndarray:
@@ -210,7 +219,7 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
     i, w, inside = interpolation(gt["timestamps_ns"].astype(np.int64), pred["timestamps_ns"].astype(np.int64))
     with torch.no_grad():
         rest = body.rest_joints(torch.as_tensor(np.nan_to_num(gt["betas"]), dtype=torch.float32))[:, 0].numpy()
-    gt_transl = _lerp(gt["transl"].astype(np.float64), i, w)  # P Tp 3
+    gt_transl = lerp(gt["transl"].astype(np.float64), i, w)  # P Tp 3
     gt_transl[:, ~inside] = np.nan
     gt_pelvis = rest[:, None] + gt_transl
     match, scored = match_tracks(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, gate_m)
@@ -255,10 +264,7 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
     """Per matched player-frame (n,) errors, mm and degrees."""
     gi, gw = i[t], w[t]
     g_rot = np.concatenate([gt["global_orient"], gt["body_pose"]], -1).astype(np.float64)  # P T 72
-    r0 = Rotation.from_rotvec(g_rot[p, gi].reshape(-1, 3))
-    r1 = Rotation.from_rotvec(g_rot[p, np.minimum(gi + 1, g_rot.shape[1] - 1)].reshape(-1, 3))
-    step = (r0.inv() * r1).as_rotvec() * np.repeat(gw, 24)[:, None]
-    g_aa = (r0 * Rotation.from_rotvec(step)).as_rotvec().reshape(-1, 72)
+    g_aa = slerp_rotvecs(g_rot[p, gi], g_rot[p, np.minimum(gi + 1, g_rot.shape[1] - 1)], gw)  # n x 72
     g_transl = (1 - gw)[:, None] * gt["transl"][p, gi] + gw[:, None] * gt["transl"][p, np.minimum(gi + 1, gt["transl"].shape[1] - 1)]
     p_aa = np.concatenate([pred["global_orient"][k, t], pred["body_pose"][k, t]], -1).astype(np.float64)
     out = {m: [] for m in METRICS}
