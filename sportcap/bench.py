@@ -213,3 +213,39 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
                 rows.append({"config": name, "parameters": n, "device": dev, "mirror": mirror, "ms": ms, "person_frames_per_s": pf})
                 print(f"{name:>7s} {n:11,d} {dev:>7s} {'yes' if mirror else 'no':>7s} {ms:9.1f} {pf:16.0f} {pf / players:23.1f}")
     return rows
+
+
+def bench_fit(players: int = 22, window: int = 8, points=(30, 64), steps=(12, 24), repeats: int = 3, threads: int = 2,
+              config: str = "fit") -> list[dict]:
+    """The fit of bodies to their points (sportcap.sparkle.fit) for one batch of `players`
+    windows: ms a batch and a frame at the pipeline's stride (half the window), per points per
+    person-frame and Adam steps, the other settings from configs/pipeline/<config>.yaml. The
+    points are a scan of the mean body's front; the cost does not depend on where they lie."""
+    import dataclasses
+
+    from sportcap.process import PipelineConfig
+    from sportcap.sparkle import fit as F
+
+    torch.set_num_threads(threads)
+    body = load_body_model()
+    base = PipelineConfig.load(config).pose.fit
+    R = torch.eye(3).expand(players, window, 24, 3, 3).clone()
+    betas, pelvis = torch.zeros(players, 10), torch.zeros(players, window, 3)
+    fb = F.fit_body(body, base.vertices)
+    rows = []
+    print(f"{players} players x {window} frames, {threads} CPU thread(s), median of {repeats}; configs/pipeline/{config}.yaml otherwise")
+    print(f"{'points':>7s} {'steps':>6s} {'ms/batch':>9s} {'ms/frame (stride ' + str(window // 2) + ')':>20s}")
+    for n in points:
+        with torch.no_grad():  # n points per frame on the body's front, as a sensor on -x sees it
+            v, nrm = F.pose_vertices(fb, R[:1, :1], betas[:1], pelvis[:1, :1])
+        front = torch.nonzero(nrm[0, 0, :, 0] < -0.3)[:, 0]
+        pick = front[torch.linspace(0, len(front) - 1, n).long()]
+        pts = v[0, 0, pick].expand(players, window, n, 3)
+        mask = torch.ones(players, window, n, dtype=torch.bool)
+        at = torch.tensor([-20.0, 0.0]).expand(players, window, n, 2)
+        for k in steps:
+            cfg = dataclasses.replace(base, steps=k)
+            ms = _median_ms(lambda: F.fit(fb, R, betas, pelvis, pts, mask, at, cfg), repeats)
+            rows.append({"points": n, "steps": k, "ms_batch": ms, "ms_frame": ms / (window // 2)})
+            print(f"{n:7d} {k:6d} {ms:9.1f} {ms / (window // 2):20.1f}")
+    return rows

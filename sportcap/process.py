@@ -8,6 +8,7 @@ the writers see every frame a little later, in order.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -30,6 +31,7 @@ from sportcap.ingest import frames, read_calibration
 from sportcap.sim.config import Number, Optional, find_config, validate
 from sportcap.sim.venue import load_venue
 from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
+from sportcap.sparkle.fit import FitConfig
 from sportcap.track import Tracker, TrackerConfig
 
 DEFAULT_CONFIG = "default"
@@ -47,6 +49,7 @@ class PoseConfig:
     accel_weight: float = 0.1
     mirror: bool = True
     blend: bool = True
+    fit: FitConfig = field(default_factory=FitConfig)
 
     @property
     def checkpoint_path(self) -> Path:
@@ -60,6 +63,12 @@ _POSE_SCHEMA = {
     "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
     "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
     "blend": Optional(bool),
+    "fit": Optional({
+        "steps": Optional(Number(0, 10_000, integer=True)), "refresh": Optional(Number(1, 10_000, integer=True)),
+        "lr": Optional(Number(1e-6, 1.0)), "sigma_m": Optional(Number(1e-4, 1.0)), "tangent_weight": Optional(Number(0.0, 1e3)),
+        "prior_rad": Optional(Number(1e-4, 10.0)), "prior_m": Optional(Number(1e-4, 10.0)), "accel_weight": Optional(Number(0.0, 1e6)),
+        "vertices": Optional(Number(1, 100_000, integer=True)), "points": Optional(Number(1, 100_000, integer=True)),
+    }),
 }
 
 
@@ -96,11 +105,15 @@ class PipelineConfig:
             venue=str(doc.get("venue", "football")),
             detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
             tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
-            pose=PoseConfig(**validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
+            pose=_pose_config(validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
             rrd=outputs.get("rrd", True),
             result_mcap=outputs.get("result_mcap", True),
             meshes=outputs.get("meshes", False),
         )
+
+
+def _pose_config(d: dict) -> PoseConfig:
+    return PoseConfig(**{**d, "fit": FitConfig(**(d.get("fit") or {}))})
 
 
 @dataclass
@@ -143,13 +156,15 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     if config.pose.enabled:
         model, meta = load_pose_model(config.pose)
         pc = config.pose
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend))
-        pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
-                     "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend}
-        if config.meshes:
+        fit = pc.fit if pc.fit.steps else None
+        if config.meshes or fit is not None:
             from sportcap.body.model import load_body_model
 
             body_model = load_body_model()
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit), body_model)
+        pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
+                     "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend,
+                     "fit": dataclasses.asdict(pc.fit)}
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
     poses = read_calibration(calibration) if calibration else lidar_mcap.read_poses(log)
@@ -161,7 +176,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         writers.append(BodiesWriter(out / OUTPUTS["bodies"], pelvis_dirs=capture.pelvis_dirs))
     if config.rrd:
         outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
-        writers.append(RerunWriter(out / OUTPUTS["rrd"], static_points=None, venue_outline=outline, body_model=body_model))
+        writers.append(RerunWriter(out / OUTPUTS["rrd"], static_points=None, venue_outline=outline, body_model=body_model if config.meshes else None))
     if config.result_mcap:
         writers.append(FoxgloveWriter(out / OUTPUTS["mcap"], {k: (p.translation, p.rotation) for k, p in poses.items()}))
     t = Timings()

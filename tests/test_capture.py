@@ -105,8 +105,8 @@ def _frames(n=21, seed=0):
         yield result, points
 
 
-def _run(model, cfg, frames):
-    cap = Capture(model, cfg)
+def _run(model, cfg, frames, body=None):
+    cap = Capture(model, cfg, body)
     out, most_pending = [], 0
     for i, (r, p) in enumerate(frames):
         out += cap.push(r, p)
@@ -319,3 +319,20 @@ def test_the_mirror_pass_averages_each_window_with_its_mirror_image(model):
     assert gap < 2e-3, gap  # float32 through axis-angle and back
     assert np.allclose(both.betas, (plain.betas + image.betas) / 2, atol=1e-5)
     assert not np.allclose(both.joints, plain.joints, atol=1e-3)  # the mirror image is another input
+
+
+def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(model, body):
+    from sportcap.sparkle.fit import FitConfig
+
+    with pytest.raises(ValueError, match="body model"):
+        Capture(model, CaptureConfig(window=8, fit=FitConfig(steps=4)))
+    plain, _, _ = _run(model, CaptureConfig(window=8), _frames())
+    fitted, _, cap = _run(model, CaptureConfig(window=8, fit=FitConfig(steps=4)), _frames(), body)
+    assert [r.frame for r in fitted] == list(range(21)) and cap.forward_calls == 6
+    moved = False
+    for a, b in zip(plain, fitted):
+        assert np.array_equal(a.skeletons, b.skeletons, equal_nan=True)  # the network's joints stay
+        assert np.array_equal(a.bodies.betas, b.bodies.betas, equal_nan=True)
+        assert np.isfinite(b.bodies.body_pose).all() and np.isfinite(b.bodies.transl).all()
+        moved |= not np.allclose(a.bodies.body_pose, b.bodies.body_pose)
+    assert moved

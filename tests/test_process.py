@@ -115,6 +115,21 @@ def test_pose_blend_is_a_validated_config_key(tmp_path):
     assert str(e.value).startswith(f"{cfg}: pose.blend: expected true or false") and "\n" not in str(e.value)
 
 
+def test_pose_fit_is_a_validated_config_section(tmp_path):
+    from sportcap.process import PipelineConfig
+
+    cfg = tmp_path / "p.yaml"
+    assert PipelineConfig.load(None).pose.fit.steps == 0  # off by default: it costs more than the network
+    cfg.write_text("pose:\n  fit:\n    steps: 12\n    sigma_m: 0.05\n")
+    fit = PipelineConfig.load(cfg).pose.fit
+    assert (fit.steps, fit.sigma_m, fit.points) == (12, 0.05, 64)
+    assert PipelineConfig.load("fit").pose.fit.steps > 0  # the shipped preset
+    cfg.write_text("pose:\n  fit:\n    stepz: 12\n")
+    with pytest.raises(ValueError) as e:
+        PipelineConfig.load(cfg)
+    assert str(e.value).startswith(f"{cfg}: pose.fit: unknown key 'stepz'") and "steps" in str(e.value)
+
+
 def _sweep(sensor, stamp, n=50, nan=0):
     pts = np.random.default_rng(stamp).normal(0, 1, (n, 3)).astype(np.float32) + np.float32(10)
     pts[:nan] = np.nan

@@ -29,6 +29,11 @@ pose:
   # twice the network's work for a test-time average (README, Body capture). On one thread it
   # takes 22 players below 5 frames/s; with stride 8 it costs what stride 4 without it does.
   mirror: true
+  # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): off
+  # here, as it takes more time than the network; `--config fit` (configs/pipeline/fit.yaml)
+  # turns it on and documents each setting.
+  fit:
+    steps: 0
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
   z_min_m: -0.3

@@ -15,7 +15,8 @@ a frame's body is that of the window it is most central in (block [bS, bS + S) f
 at most T - L frames later. A track's frames without points (before it was born, lost, or past
 the log's end) are masked. Optionally the temporal step
 (sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths, between the
-network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton.
+network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton; and
+optionally the fit (sportcap.sparkle.fit) adjusts each window's solved bodies to the tracks' points.
 
 Memory holds the window's frames and one running shape estimate per track id seen.
 """
@@ -33,6 +34,7 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
 from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
+from sportcap.sparkle import fit as point_fit
 from sportcap.sparkle import temporal
 from sportcap.sparkle.estimate import NUM_POINTS, estimate
 from sportcap.sparkle.points import farthest_point_sample, gather_points
@@ -44,7 +46,8 @@ class CaptureConfig:
     windows (0: window // 2); max_points: points per track and frame the network gets (farthest
     point sampled beyond); temporal: run the temporal step, with its acceleration weight; mirror:
     average each window's body with its mirror image's (sparkle.estimate.mirror_average); blend:
-    a frame's body is the weighted mean of the windows it is in, not its central window's."""
+    a frame's body is the weighted mean of the windows it is in, not its central window's; fit:
+    fit each window's bodies to its points (None or 0 steps: no fit; Capture then needs the body)."""
 
     window: int = 8
     stride: int = 0
@@ -53,6 +56,7 @@ class CaptureConfig:
     accel_weight: float = 0.1
     mirror: bool = True
     blend: bool = True
+    fit: point_fit.FitConfig | None = None
 
     def __post_init__(self):
         if self.window < 1:
@@ -92,10 +96,15 @@ class Capture:
     """Streams FrameResults through the model: `push` each frame (with `track_points`: rows of x, y,
     z and, which a view-aligned model needs, the sensor's x, y), write what it returns; `flush` at
     the end returns the rest. Results come back in order, each with `skeletons` and `bodies` set
-    (NaN rows for tracks the network had no points of)."""
+    (NaN rows for tracks the network had no points of). `body`: the body model (BodyModel), which
+    only the fit needs."""
 
-    def __init__(self, model: torch.nn.Module, config: CaptureConfig):
+    def __init__(self, model: torch.nn.Module, config: CaptureConfig, body=None):
         self.model, self.config = model, config
+        if config.fit is not None and config.fit.steps:
+            if body is None:
+                raise ValueError("capture: the fit step needs the body model")
+            self._fit_body = point_fit.fit_body(body, config.fit.vertices)
         # each frame: (result, points, {track id: weighted sums of its windows' bodies})
         self._frames: deque[tuple[FrameResult, dict[int, np.ndarray], dict[int, dict[str, np.ndarray]]]] = deque()
         self._first = 0  # index of the first frame in the buffer
@@ -179,7 +188,13 @@ class Capture:
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))
             self._betas[t] = (total + est.betas[k], n + 1)
         rest = est.transl + est.betas.astype(np.float64)[:, None] @ self.pelvis_dirs.T  # J0 is linear in betas
-        return {"joints": est.joints, "anchors": est.anchors, "R": est.rotations, "rest": rest, "joint_confidence": est.joint_confidence}
+        R = est.rotations
+        if cfg.fit is not None and cfg.fit.steps:
+            pelvis = torch.from_numpy(est.joints[:, :, 0])
+            R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(est.betas), pelvis,
+                                         pts[..., :3], torch.from_numpy(mask), pts[..., 3:5] if pts.shape[-1] >= 5 else None, cfg.fit)
+            R, rest = R_fit.numpy(), rest + (p_fit - pelvis).double().numpy()
+        return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
 
     def _emit(self, result: FrameResult, sums: dict[int, dict[str, np.ndarray]]) -> FrameResult:
         """The frame with its tracks' bodies: the weighted means of their windows' (NaN for none)."""
