@@ -247,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("process", help="track the players of a recorded multi-LiDAR MCAP log")
     pr.add_argument("log", type=Path, help="MCAP log with ROS 2 PointCloud2 or foxglove.PointCloud topics")
     pr.add_argument("--out", required=True, type=Path, help="output folder")
-    pr.add_argument("--config", default=None, help="pipeline YAML (default: configs/pipeline/default.yaml)")
+    pr.add_argument("--config", default=None, help="pipeline YAML or a name in configs/pipeline (default: default; fit: also fit the bodies to the points, slower)")
     pr.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML, whose activity zone is cropped to (default: the config's, football)")
     pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
     pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")

@@ -115,6 +115,16 @@ def test_pose_blend_is_a_validated_config_key(tmp_path):
     assert str(e.value).startswith(f"{cfg}: pose.blend: expected true or false") and "\n" not in str(e.value)
 
 
+def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
+    r = _process(session / "session.mcap", tmp_path, "--checkpoint", str(tiny_checkpoint), "--config", "fit")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["pose"]["fit"]["steps"] == 24 and summary["pose"]["fit"]["points"] == 64
+    bodies = read_bodies(tmp_path / "bodies.npz")
+    present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
+    assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()
+
+
 def test_pose_fit_is_a_validated_config_section(tmp_path):
     from sportcap.process import PipelineConfig
 
