@@ -122,10 +122,11 @@ def pose_vertices(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: tor
 
 
 def correspondences(points: torch.Tensor, sensor_xy: torch.Tensor | None, verts: torch.Tensor, normals: torch.Tensor) -> torch.Tensor:
-    """Each point's nearest vertex among those facing its sensor (in plan: normal . (sensor - point) >= 0;
-    the nearest of all where none does, or without sensor positions).
+    """Each point's nearest vertex among those facing its sensor (in plan: normal . (sensor -
+    point) >= 0; the nearest of all where none does, or without sensor positions).
 
-    points B x T x N x 3, sensor_xy B x T x N x 2 or None, verts and normals B x T x K x 3 -> B x T x N (long).
+    points B x T x N x 3, sensor_xy B x T x N x 2 or None, verts and normals B x T x K x 3 ->
+    B x T x N (long).
     """
     d2 = torch.cdist(points, verts).square()  # B x T x N x K
     if sensor_xy is None:
@@ -146,8 +147,9 @@ def fit(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor,
     """Bodies fitted to their points (module docstring).
 
     R B x T x 24 x 3 x 3, betas B x S, pelvis B x T x 3, points B x T x N x 3 (venue frame), mask
-    B x T x N, sensor_xy B x T x N x 2 (where each point's sensor stands; None: no facing test) -> fitted R (same shape) and pelvis B x T x 3, float32.
-    Deterministic: no randomness, and the same inputs take the same steps.
+    B x T x N, sensor_xy B x T x N x 2 (where each point's sensor stands; None: no facing test)
+    -> fitted R (same shape) and pelvis B x T x 3, float32. Deterministic: no randomness, and the
+    same inputs take the same steps.
     """
     R, betas, pelvis, points = R.float(), betas.float(), pelvis.float(), points.float()
     sensor_xy = None if sensor_xy is None else sensor_xy.float()
