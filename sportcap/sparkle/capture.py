@@ -101,6 +101,7 @@ class Capture:
 
     def __init__(self, model: torch.nn.Module, config: CaptureConfig, body=None):
         self.model, self.config = model, config
+        self._fit_body = None  # set when the fit runs
         if config.fit is not None and config.fit.steps:
             if body is None:
                 raise ValueError("capture: the fit step needs the body model")
@@ -189,7 +190,7 @@ class Capture:
             self._betas[t] = (total + est.betas[k], n + 1)
         rest = est.transl + est.betas.astype(np.float64)[:, None] @ self.pelvis_dirs.T  # J0 is linear in betas
         R = est.rotations
-        if cfg.fit is not None and cfg.fit.steps:
+        if self._fit_body is not None:
             pelvis = torch.from_numpy(est.joints[:, :, 0])
             R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(est.betas), pelvis,
                                          pts[..., :3], torch.from_numpy(mask), pts[..., 3:5] if pts.shape[-1] >= 5 else None, cfg.fit)

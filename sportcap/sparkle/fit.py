@@ -26,7 +26,7 @@ from functools import lru_cache
 
 import torch
 
-from sportcap.body.lbs import batch_rigid_transform, batch_rodrigues
+from sportcap.body.lbs import batch_rigid_transform, batch_rodrigues, shape
 from sportcap.body.skeleton import NUM_JOINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points
 
@@ -102,9 +102,8 @@ def pose_vertices(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: tor
     """
     B, T = R.shape[:2]
     S = betas.shape[1]
-    # 1. Shaped rest vertices and joints.
-    v = fb.vertices + torch.einsum("bs,kcs->bkc", betas, fb.shapedirs[..., :S])  # B x K x 3
-    j = fb.j_template + torch.einsum("bs,jcs->bjc", betas, fb.j_shapedirs[..., :S])  # B x 24 x 3
+    # 1. Shaped rest vertices B x K x 3 and joints B x 24 x 3.
+    v, j = shape(betas, fb.vertices, fb.shapedirs[..., :S], fb.j_template, fb.j_shapedirs[..., :S])
     w, n = fb.weights, fb.normals
     if index is None:
         v, w, n = v[:, None], w[None, None], n[None, None]
@@ -164,8 +163,11 @@ def fit(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor,
     m = mask.float()
     tw, s2 = cfg.tangent_weight, cfg.sigma_m ** 2
 
+    def rotations():
+        return R @ batch_rodrigues(d.reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3)
+
     def posed(index=None):
-        return pose_vertices(fb, R @ batch_rodrigues(d.reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3), betas, pelvis + dp, index)
+        return pose_vertices(fb, rotations(), betas, pelvis + dp, index)
 
     for step in range(cfg.steps):
         if step % cfg.refresh == 0:
@@ -181,4 +183,4 @@ def fit(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor,
         (data + prior + accel).backward()
         opt.step()
     with torch.no_grad():
-        return R @ batch_rodrigues(d.reshape(-1, 3)).reshape(B, T, NUM_JOINTS, 3, 3), pelvis + dp
+        return rotations(), pelvis + dp
