@@ -215,16 +215,21 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     return rows
 
 
-def bench_fit(players: int = 22, window: int = 8, points=(30, 64), steps=(12, 24), repeats: int = 3, threads: int = 2,
-              config: str = "fit") -> list[dict]:
+def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3, 5), repeats: int = 3, threads: int = 2,
+              config: str = "fit", network_points: int = 256) -> list[dict]:
     """The fit of bodies to their points (sportcap.sparkle.fit) for one batch of `players`
     windows: ms a batch and a frame at the pipeline's stride (half the window), per points per
-    person-frame and Adam steps, the other settings from configs/pipeline/<config>.yaml. The
-    points are a scan of the mean body's front; the cost does not depend on where they lie."""
+    person-frame and Gauss-Newton iterations, the other settings from configs/pipeline/<config>.yaml;
+    beside it, as the baseline, the network's estimate on the same batch (cpu config, mirror pass,
+    `network_points` points a frame as the pipeline samples them). The points are a scan of the
+    mean body's front; the cost does not depend on where they lie."""
     import dataclasses
 
     from sportcap.process import PipelineConfig
+    from sportcap.sim.config import find_config
     from sportcap.sparkle import fit as F
+    from sportcap.sparkle.estimate import estimate
+    from sportcap.sparkle.train import TrainConfig
 
     torch.set_num_threads(threads)
     body = load_body_model()
@@ -232,9 +237,15 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), steps=(12, 24
     R = torch.eye(3).expand(players, window, 24, 3, 3).clone()
     betas, pelvis = torch.zeros(players, 10), torch.zeros(players, window, 3)
     fb = F.fit_body(body, base.vertices)
+    model = TrainConfig.load(find_config("model", "cpu")).build_model(body.data)
+    g = torch.Generator().manual_seed(0)
+    cloud = torch.randn(players, window, network_points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
+    full = torch.ones(players, window, network_points, dtype=torch.bool)
+    net = _median_ms(lambda: estimate(model, cloud, full, sensor_xy=torch.tensor([-20.0, 0.0]).expand(players, window, network_points, 2), mirror=True), repeats)
     rows = []
     print(f"{players} players x {window} frames, {threads} CPU thread(s), median of {repeats}; configs/pipeline/{config}.yaml otherwise")
-    print(f"{'points':>7s} {'steps':>6s} {'ms/batch':>9s} {'ms/frame (stride ' + str(window // 2) + ')':>20s}")
+    print(f"baseline: the network (cpu config, mirror pass, {network_points} points) {net:.1f} ms a batch")
+    print(f"{'points':>7s} {'iters':>6s} {'ms/batch':>9s} {'ms/frame (stride ' + str(window // 2) + ')':>20s} {'x network':>10s}")
     for n in points:
         with torch.no_grad():  # n points per frame on the body's front, as a sensor on -x sees it
             v, nrm = F.pose_vertices(fb, R[:1, :1], betas[:1], pelvis[:1, :1])
@@ -243,9 +254,9 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), steps=(12, 24
         pts = v[0, 0, pick].expand(players, window, n, 3)
         mask = torch.ones(players, window, n, dtype=torch.bool)
         at = torch.tensor([-20.0, 0.0]).expand(players, window, n, 2)
-        for k in steps:
-            cfg = dataclasses.replace(base, steps=k)
+        for k in iterations:
+            cfg = dataclasses.replace(base, iterations=k)
             ms = _median_ms(lambda: F.fit(fb, R, betas, pelvis, pts, mask, at, cfg), repeats)
-            rows.append({"points": n, "steps": k, "ms_batch": ms, "ms_frame": ms / (window // 2)})
-            print(f"{n:7d} {k:6d} {ms:9.1f} {ms / (window // 2):20.1f}")
+            rows.append({"points": n, "iterations": k, "ms_batch": ms, "ms_frame": ms / (window // 2), "network_ms_batch": net})
+            print(f"{n:7d} {k:6d} {ms:9.1f} {ms / (window // 2):20.1f} {ms / net:10.2f}")
     return rows

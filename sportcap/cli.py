@@ -157,7 +157,7 @@ def _bench_pose(args) -> int:
 def _bench_fit(args) -> int:
     from sportcap.bench import bench_fit
 
-    bench_fit(players=args.players, points=tuple(args.points), steps=tuple(args.steps), threads=args.threads)
+    bench_fit(players=args.players, points=tuple(args.points), iterations=tuple(args.iterations), threads=args.threads)
     return 0
 
 
@@ -325,10 +325,10 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--configs", nargs="+", default=["cpu", "paper"], help="model configs (default: cpu paper)")
     bp.add_argument("--threads", type=int, default=1, help="CPU threads (default 1)")
     bp.set_defaults(func=_bench_pose)
-    bf = b.add_parser("fit", help="speed of the fit of bodies to their points (pose.fit) per points and steps")
+    bf = b.add_parser("fit", help="speed of the fit of bodies to their points (pose.fit) per points and iterations")
     bf.add_argument("--players", type=int, default=22, help="windows in the batch (default 22)")
     bf.add_argument("--points", type=int, nargs="+", default=[30, 64], help="points per person-frame (default 30 64)")
-    bf.add_argument("--steps", type=int, nargs="+", default=[12, 24], help="Adam steps (default 12 24)")
+    bf.add_argument("--iterations", type=int, nargs="+", default=[3, 5], help="Gauss-Newton iterations (default 3 5)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")

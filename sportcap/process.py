@@ -64,8 +64,8 @@ _POSE_SCHEMA = {
     "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
     "blend": Optional(bool),
     "fit": Optional({
-        "steps": Optional(Number(0, 10_000, integer=True)), "refresh": Optional(Number(1, 10_000, integer=True)),
-        "lr": Optional(Number(1e-6, 1.0)), "sigma_m": Optional(Number(1e-4, 1.0)), "tangent_weight": Optional(Number(0.0, 1e3)),
+        "iterations": Optional(Number(0, 1000, integer=True)), "refresh": Optional(Number(1, 1000, integer=True)), "basis": Optional(Number(1, 1000, integer=True)),
+        "sigma_m": Optional(Number(1e-4, 1.0)), "tangent_weight": Optional(Number(0.0, 1e3)),
         "prior_rad": Optional(Number(1e-4, 10.0)), "prior_m": Optional(Number(1e-4, 10.0)), "accel_weight": Optional(Number(0.0, 1e6)),
         "vertices": Optional(Number(1, 100_000, integer=True)), "points": Optional(Number(1, 100_000, integer=True)),
     }),
@@ -156,7 +156,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     if config.pose.enabled:
         model, meta = load_pose_model(config.pose)
         pc = config.pose
-        fit = pc.fit if pc.fit.steps else None
+        fit = pc.fit if pc.fit.iterations else None
         if config.meshes or fit is not None:
             from sportcap.body.model import load_body_model
 

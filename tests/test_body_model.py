@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from sportcap.body import asset
-from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
+from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, right_jacobian
 from sportcap.body.skeleton import PARENTS
 
 
@@ -95,6 +95,20 @@ def test_rodrigues_and_axis_angle_round_trip():
     back = matrix_to_axis_angle(R)
     assert torch.allclose(batch_rodrigues(back), R, atol=1e-9)
     assert torch.allclose(back[:-1], aa[:-1], atol=1e-8)
+
+
+def test_right_jacobian_is_the_exponentials_derivative():
+    # exp(v + h e_c) = exp(v) exp(h Jr(v) e_c) + O(h^2): the log of exp(v)^T exp(v + h e_c), over h
+    g = torch.Generator().manual_seed(3)
+    v = torch.randn(200, 3, generator=g, dtype=torch.float64)
+    v = torch.cat([v / v.norm(dim=1, keepdim=True) * torch.rand(200, 1, generator=g, dtype=torch.float64) * 2.5,
+                   torch.zeros(1, 3, dtype=torch.float64), torch.full((1, 3), 2e-4, dtype=torch.float64)])
+    h = 1e-6
+    for c in range(3):
+        step = torch.zeros(3, dtype=torch.float64)
+        step[c] = h
+        numeric = matrix_to_axis_angle(batch_rodrigues(v).transpose(1, 2) @ batch_rodrigues(v + step)) / h
+        assert torch.allclose(right_jacobian(v)[:, :, c], numeric, atol=1e-5)
 
 
 def test_asset_round_trip_and_bad_files(tmp_path, body):

@@ -325,9 +325,9 @@ def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(mode
     from sportcap.sparkle.fit import FitConfig
 
     with pytest.raises(ValueError, match="body model"):
-        Capture(model, CaptureConfig(window=8, fit=FitConfig(steps=4)))
+        Capture(model, CaptureConfig(window=8, fit=FitConfig(iterations=2)))
     plain, _, _ = _run(model, CaptureConfig(window=8), _frames())
-    fitted, _, cap = _run(model, CaptureConfig(window=8, fit=FitConfig(steps=4)), _frames(), body)
+    fitted, _, cap = _run(model, CaptureConfig(window=8, fit=FitConfig(iterations=2)), _frames(), body)
     assert [r.frame for r in fitted] == list(range(21)) and cap.forward_calls == 6
     moved = False
     for a, b in zip(plain, fitted):

@@ -60,10 +60,6 @@ def test_posed_fit_vertices_are_the_body_models(body):
     idx = F.farthest_point_sample(body.v_template[None], torch.ones(1, body.num_vertices, dtype=torch.bool), 512)[0][0]
     assert torch.allclose(verts[0, 0], full[idx], atol=1e-5)
     assert torch.allclose(normals.norm(dim=-1), torch.ones(1, 1, 512), atol=1e-5)
-    # picking vertices per frame gives the same rows as posing all of them
-    index = torch.tensor([[[5, 0, 511, 5]]])
-    v2, n2 = F.pose_vertices(fb, R, betas, pelvis, index)
-    assert torch.allclose(v2, verts[:, :, index[0, 0]], atol=1e-6) and torch.allclose(n2, normals[:, :, index[0, 0]], atol=1e-6)
 
 
 def test_correspondences_skip_vertices_facing_away_from_the_sensor():
@@ -73,6 +69,36 @@ def test_correspondences_skip_vertices_facing_away_from_the_sensor():
     normals = torch.tensor([[[[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]]])
     assert F.correspondences(points, sensor, verts, normals).item() == 1
     assert F.correspondences(points, sensor, verts, -normals).item() == 0
+
+
+def test_correspondences_are_the_nearest_facing_vertices_across_chunks():
+    # brute force on more body-frames than one chunk holds; a point no vertex faces takes the nearest
+    g = torch.Generator().manual_seed(5)
+    B, T, N, K = 5, 8, 7, 30
+    points, verts = torch.randn(B, T, N, 3, generator=g), torch.randn(B, T, K, 3, generator=g)
+    normals = torch.nn.functional.normalize(torch.randn(B, T, K, 3, generator=g), dim=-1)
+    sensor = 10 * torch.randn(B, T, N, 2, generator=g)
+    sensor[0, 0, 0] = points[0, 0, 0, :2]  # standing on the point: nothing faces it
+    d2 = torch.cdist(points, verts).square()
+    back = torch.einsum("btnc,btkc->btnk", sensor - points[..., :2], normals[..., :2]) < 0
+    back[0, 0, 0] = True
+    assert B * T > F._CHUNK
+    assert torch.equal(F.correspondences(points, sensor, verts, normals), torch.where(back, d2 + 1e6, d2).argmin(-1))
+    assert torch.equal(F.correspondences(points, None, verts, normals), d2.argmin(-1))
+
+
+def test_the_prior_matrix_is_the_prior_and_acceleration_terms():
+    cfg = F.FitConfig(prior_rad=0.4, prior_m=0.2, accel_weight=3.0)
+    g = torch.Generator().manual_seed(6)
+    for T, K in ((8, 3), (5, 8), (1, 3)):
+        phi = F.temporal_basis(T, K)
+        assert torch.allclose(phi.T @ phi, torch.eye(phi.shape[1]), atol=1e-6)
+        coef = torch.randn(phi.shape[1] * 75, generator=g, dtype=torch.float64)
+        theta = phi.double() @ coef.reshape(-1, 75)  # T x 75
+        lam = torch.cat([torch.full((72,), 0.4 ** -2), torch.full((3,), 0.2 ** -2)]).double()
+        accel = theta[2:] - 2 * theta[1:-1] + theta[:-2]
+        expected = (lam * theta.square()).sum() + 3.0 * (lam * accel.square()).sum()
+        assert torch.allclose(coef @ F.prior_matrix(T, phi, cfg).double() @ coef, expected, rtol=1e-5)
 
 
 def test_the_fit_recovers_a_perturbed_body_from_its_scan(body):
@@ -89,7 +115,7 @@ def test_the_fit_recovers_a_perturbed_body_from_its_scan(body):
     p0 = pelvis + torch.tensor([0.04, -0.03, 0.03])
     mask = torch.ones(points.shape[:3], dtype=torch.bool)
     sensor = SENSOR.expand(*points.shape[:3], 2)
-    cfg = F.FitConfig(steps=60)
+    cfg = F.FitConfig(iterations=6)
     R1, p1 = F.fit(fb, R0, betas, p0, points, mask, sensor, cfg)
     err = lambda Rx, px: (_joints(body, Rx, betas, px) - _joints(body, R, betas, pelvis)).norm(dim=-1).mean().item()  # noqa: E731
     before, after = err(R0, p0), err(R1, p1)
@@ -106,13 +132,13 @@ def test_without_points_the_fit_keeps_the_networks_body(body):
     pelvis = torch.zeros(2, 4, 3)
     points = torch.zeros(2, 4, 5, 3)
     mask = torch.zeros(2, 4, 5, dtype=torch.bool)
-    R1, p1 = F.fit(fb, R, betas.expand(2, -1), pelvis, points, mask, torch.ones(2, 4, 5, 2), F.FitConfig(steps=10))
+    R1, p1 = F.fit(fb, R, betas.expand(2, -1), pelvis, points, mask, torch.ones(2, 4, 5, 2), F.FitConfig(iterations=3))
     assert torch.allclose(R1, R, atol=1e-6) and torch.equal(p1, pelvis)
 
 
 def test_fit_config_refuses_bad_values():
-    with pytest.raises(ValueError, match="steps"):
-        F.FitConfig(steps=-1)
+    with pytest.raises(ValueError, match="iterations"):
+        F.FitConfig(iterations=-1)
     with pytest.raises(ValueError, match="sigma_m"):
         F.FitConfig(sigma_m=0.0)
 
@@ -120,7 +146,32 @@ def test_fit_config_refuses_bad_values():
 def test_bench_fit_runs_and_reports_each_setting(capsys):
     from sportcap.bench import bench_fit
 
-    rows = bench_fit(players=2, window=4, points=(8,), steps=(2, 3), repeats=1, threads=1)
-    assert [(r["points"], r["steps"]) for r in rows] == [(8, 2), (8, 3)]
-    assert all(r["ms_batch"] > 0 and r["ms_frame"] == r["ms_batch"] / 2 for r in rows)
-    assert "configs/pipeline/fit.yaml" in capsys.readouterr().out
+    rows = bench_fit(players=2, window=4, points=(8,), iterations=(2, 3), repeats=1, threads=1, network_points=32)
+    assert [(r["points"], r["iterations"]) for r in rows] == [(8, 2), (8, 3)]
+    assert all(r["ms_batch"] > 0 and r["ms_frame"] == r["ms_batch"] / 2 and r["network_ms_batch"] > 0 for r in rows)
+    out = capsys.readouterr().out
+    assert "configs/pipeline/fit.yaml" in out and "baseline: the network" in out
+
+
+def test_normal_equations_are_those_of_the_linearised_residuals():
+    # against autograd's Jacobian of the residuals of the linear motion model the docstring states
+    g = torch.Generator().manual_seed(4)
+    B, N, J, tw = 2, 5, 24, 0.3
+    lever = torch.randn(B, N, J, 3, generator=g, dtype=torch.float64)
+    axes = batch_rodrigues(torch.randn(B * J, 3, generator=g, dtype=torch.float64)).reshape(B, J, 3, 3)
+    e = torch.randn(B, N, 3, generator=g, dtype=torch.float64)
+    normal = torch.nn.functional.normalize(torch.randn(B, N, 3, generator=g, dtype=torch.float64), dim=-1)
+    w = torch.rand(B, N, generator=g, dtype=torch.float64)
+
+    def residuals(theta):  # B x P -> B x N x 4: the offsets after the step, weighted
+        turn = torch.einsum("bjxc,bjc->bjx", axes, theta[:, :3 * J].reshape(B, J, 3))
+        moved = torch.linalg.cross(turn[:, None].expand_as(lever), lever, dim=-1).sum(2) + theta[:, None, 3 * J:]
+        left = e - moved
+        return torch.cat([(left * normal).sum(-1, keepdim=True), tw ** 0.5 * left], -1) * w[..., None].sqrt()
+
+    theta0 = torch.zeros(B, 3 * J + 3, dtype=torch.float64)
+    jac = torch.autograd.functional.jacobian(residuals, theta0)  # B x N x 4 x B x P
+    jac = torch.stack([jac[b, :, :, b] for b in range(B)]).reshape(B, 4 * N, -1)
+    H, grad = F.normal_equations(lever, axes, e, normal, w, tw)
+    assert torch.allclose(H, jac.transpose(1, 2) @ jac, atol=1e-10)
+    assert torch.allclose(grad, -(jac.transpose(1, 2) @ residuals(theta0).reshape(B, -1, 1))[..., 0], atol=1e-10)

@@ -119,7 +119,7 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
     r = _process(session / "session.mcap", tmp_path, "--checkpoint", str(tiny_checkpoint), "--config", "fit")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["pose"]["fit"]["steps"] == 24 and summary["pose"]["fit"]["points"] == 64
+    assert summary["pose"]["fit"]["iterations"] == 5 and summary["pose"]["fit"]["points"] == 64
     bodies = read_bodies(tmp_path / "bodies.npz")
     present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
     assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()
@@ -129,15 +129,15 @@ def test_pose_fit_is_a_validated_config_section(tmp_path):
     from sportcap.process import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
-    assert PipelineConfig.load(None).pose.fit.steps == 0  # off by default: it costs more than the network
-    cfg.write_text("pose:\n  fit:\n    steps: 12\n    sigma_m: 0.05\n")
+    assert PipelineConfig.load(None).pose.fit.iterations == 0  # off by default: it costs more than the network
+    cfg.write_text("pose:\n  fit:\n    iterations: 2\n    sigma_m: 0.05\n")
     fit = PipelineConfig.load(cfg).pose.fit
-    assert (fit.steps, fit.sigma_m, fit.points) == (12, 0.05, 64)
-    assert PipelineConfig.load("fit").pose.fit.steps > 0  # the shipped preset
-    cfg.write_text("pose:\n  fit:\n    stepz: 12\n")
+    assert (fit.iterations, fit.sigma_m, fit.points) == (2, 0.05, 64)
+    assert PipelineConfig.load("fit").pose.fit.iterations > 0  # the shipped preset
+    cfg.write_text("pose:\n  fit:\n    iteration: 2\n")
     with pytest.raises(ValueError) as e:
         PipelineConfig.load(cfg)
-    assert str(e.value).startswith(f"{cfg}: pose.fit: unknown key 'stepz'") and "steps" in str(e.value)
+    assert str(e.value).startswith(f"{cfg}: pose.fit: unknown key 'iteration'") and "iterations" in str(e.value)
 
 
 def _sweep(sensor, stamp, n=50, nan=0):

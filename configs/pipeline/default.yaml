@@ -30,10 +30,11 @@ pose:
   # takes 22 players below 5 frames/s; with stride 8 it costs what stride 4 without it does.
   mirror: true
   # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): off
-  # here, as it takes more time than the network; `--config fit` (configs/pipeline/fit.yaml)
-  # turns it on and documents each setting.
+  # here, as it adds about half the network's time and the default is already near the 5
+  # frames/s budget; `--config fit` (configs/pipeline/fit.yaml) turns it on and documents each
+  # setting.
   fit:
-    steps: 0
+    iterations: 0
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
   z_min_m: -0.3

@@ -27,6 +27,26 @@ def batch_rodrigues(rot_vecs: torch.Tensor) -> torch.Tensor:
     return eye + s[..., None] * K + c[..., None] * (K @ K)
 
 
+def right_jacobian(rot_vecs: torch.Tensor) -> torch.Tensor:
+    """The right Jacobian of the rotation exponential: exp(v + e) = exp(v) exp(Jr(v) e) to first
+    order in e, Jr(v) = I - (1 - cos a) / a^2 [v]x + (a - sin a) / a^3 [v]x^2.
+
+    Args:
+        rot_vecs: N x 3 axis-angle (angle a = norm).
+    Returns:
+        N x 3 x 3.
+    """
+    angle = rot_vecs.norm(dim=-1, keepdim=True)
+    small = angle < 1e-3
+    safe = torch.where(small, torch.ones_like(angle), angle)
+    a2 = angle * angle
+    c1 = torch.where(small, 0.5 - a2 / 24.0, (1.0 - torch.cos(safe)) / (safe * safe))
+    c2 = torch.where(small, 1.0 / 6.0 - a2 / 120.0, (safe - torch.sin(safe)) / (safe * safe * safe))
+    K = skew(rot_vecs)
+    eye = torch.eye(3, dtype=rot_vecs.dtype, device=rot_vecs.device).expand_as(K)
+    return eye - c1[..., None] * K + c2[..., None] * (K @ K)
+
+
 def skew(v: torch.Tensor) -> torch.Tensor:
     """... x 3 vectors to ... x 3 x 3 cross-product matrices [v]x."""
     x, y, z = v.unbind(-1)

@@ -102,7 +102,7 @@ class Capture:
     def __init__(self, model: torch.nn.Module, config: CaptureConfig, body=None):
         self.model, self.config = model, config
         self._fit_body = None  # set when the fit runs
-        if config.fit is not None and config.fit.steps:
+        if config.fit is not None and config.fit.iterations:
             if body is None:
                 raise ValueError("capture: the fit step needs the body model")
             self._fit_body = point_fit.fit_body(body, config.fit.vertices)
