@@ -41,9 +41,9 @@ from sportcap.sparkle.points import farthest_point_sample, gather_points
 
 @dataclass(frozen=True)
 class FitConfig:
-    """iterations: Gauss-Newton iterations, each after a new search for every point's vertex (0:
-    no fit; configs/pipeline/fit.yaml turns it on); refresh: iterations between those searches
-    (the others keep each point's vertex); basis: temporal basis functions of each
+    """iterations: Gauss-Newton iterations (0: no fit; configs/pipeline/fit.yaml turns it on);
+    refresh: iterations between searches for every point's vertex (the first iteration searches,
+    the others in between keep each point's vertex); basis: temporal basis functions of each
     correction over the window (polynomials of degree below it; the window's length or more: one
     correction per frame); sigma_m: Geman-McClure scale; prior_rad / prior_m: the deviation from
     the network's rotation / pelvis that costs as much as two points at sigma_m; accel_weight:
