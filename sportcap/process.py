@@ -49,6 +49,7 @@ class PoseConfig:
     accel_weight: float = 0.1
     mirror: bool = True
     blend: bool = True
+    bf16: bool = False
     fit: FitConfig = field(default_factory=FitConfig)
 
     @property
@@ -62,7 +63,7 @@ _POSE_SCHEMA = {
     "enabled": Optional(bool), "checkpoint": Optional(str), "stride": Optional(Number(0, 1000, integer=True)),
     "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
     "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
-    "blend": Optional(bool),
+    "blend": Optional(bool), "bf16": Optional(bool),
     "fit": Optional({
         "iterations": Optional(Number(0, 1000, integer=True)), "refresh": Optional(Number(1, 1000, integer=True)), "basis": Optional(Number(1, 1000, integer=True)),
         "sigma_m": Optional(Number(1e-4, 1.0)), "tangent_weight": Optional(Number(0.0, 1e3)),
@@ -161,10 +162,10 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             from sportcap.body.model import load_body_model
 
             body_model = load_body_model()
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit), body_model)
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit, pc.bf16), body_model)
         pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
                      "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend,
-                     "fit": dataclasses.asdict(pc.fit)}
+                     "bf16": pc.bf16, "fit": dataclasses.asdict(pc.fit)}
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
     poses = read_calibration(calibration) if calibration else lidar_mcap.read_poses(log)

@@ -169,6 +169,17 @@ def test_the_solver_runs_on_the_temporally_adjusted_skeleton(model):
     assert not np.allclose(bent.body_pose, plain.body_pose, atol=1e-3)  # and the pose was solved from it
 
 
+def test_bf16_perception_gives_nearly_the_float32_bodies(model):
+    frames = list(_frames())
+    pts, mask = _pack([1, 2], [frames[i][1] for i in range(8)], 256)
+    p, m = torch.from_numpy(pts), torch.from_numpy(mask)
+    full, half = estimate(model, p, m), estimate(model, p, m, bf16=True)
+    assert half.joints.dtype == full.joints.dtype and np.isfinite(half.body_pose).all()
+    assert not np.array_equal(half.joints, full.joints)  # it did run in bfloat16
+    assert np.abs(half.joints - full.joints).max() < 0.05  # metres: bfloat16 keeps about 3 digits
+    assert np.array_equal(estimate(model, p, m, bf16=True).joints, half.joints)  # deterministic
+
+
 @pytest.fixture(scope="module")
 def aligned(body):
     torch.manual_seed(0)

@@ -134,6 +134,10 @@ def test_pose_fit_is_a_validated_config_section(tmp_path):
     fit = PipelineConfig.load(cfg).pose.fit
     assert (fit.iterations, fit.sigma_m, fit.points) == (2, 0.05, 64)
     assert PipelineConfig.load("fit").pose.fit.iterations > 0  # the shipped preset
+    assert not PipelineConfig.load(None).pose.bf16
+    cfg.write_text("pose:\n  bf16: yes please\n")
+    with pytest.raises(ValueError, match="pose.bf16"):
+        PipelineConfig.load(cfg)
     cfg.write_text("pose:\n  fit:\n    iteration: 2\n")
     with pytest.raises(ValueError) as e:
         PipelineConfig.load(cfg)

@@ -29,6 +29,10 @@ pose:
   # twice the network's work for a test-time average (README, Body capture). On one thread it
   # takes 22 players below 5 frames/s; with stride 8 it costs what stride 4 without it does.
   mirror: true
+  # Run the network's perception in bfloat16 (the solver and the fit stay float32): on a CPU with
+  # bfloat16 instructions (AVX512-BF16, AMX) the pose stage takes a fifth less time for the same
+  # bodies to 0.1 mm (README, Body capture); on one without them it is slower, so it is off.
+  bf16: false
   # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): off
   # here, as it adds about half the network's time and the default is already near the 5
   # frames/s budget; `--config fit` (configs/pipeline/fit.yaml) turns it on and documents each

@@ -47,7 +47,8 @@ class CaptureConfig:
     point sampled beyond); temporal: run the temporal step, with its acceleration weight; mirror:
     average each window's body with its mirror image's (sparkle.estimate.mirror_average); blend:
     a frame's body is the weighted mean of the windows it is in, not its central window's; fit:
-    fit each window's bodies to its points (None or 0 steps: no fit; Capture then needs the body)."""
+    fit each window's bodies to its points (None or 0 iterations: no fit; Capture then needs the
+    body); bf16: the network's perception under bfloat16 autocast (sparkle.estimate)."""
 
     window: int = 8
     stride: int = 0
@@ -57,6 +58,7 @@ class CaptureConfig:
     mirror: bool = True
     blend: bool = True
     fit: point_fit.FitConfig | None = None
+    bf16: bool = False
 
     def __post_init__(self):
         if self.window < 1:
@@ -183,7 +185,7 @@ class Capture:
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
         pts = torch.from_numpy(pts)
         est = estimate(self.model, pts[..., :3], torch.from_numpy(mask), smooth=smooth,
-                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None, mirror=cfg.mirror)
+                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None, mirror=cfg.mirror, bf16=cfg.bf16)
         self.forward_calls += 1
         for k, t in enumerate(ids):  # one shape per track: the running mean of its windows' betas
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))

@@ -101,7 +101,7 @@ def joint_confidence(part_logits: torch.Tensor, mask: torch.Tensor) -> torch.Ten
 @torch.no_grad()
 def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, refine: bool = True,
              smooth: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-             sensor_xy: torch.Tensor | None = None, mirror: bool = False) -> BodyEstimate:
+             sensor_xy: torch.Tensor | None = None, mirror: bool = False, bf16: bool = False) -> BodyEstimate:
     """Bodies for B windows of venue-frame points (refine=False keeps the swing-twist pose).
 
     model: a Sparkle, or the direct-regression baseline (sparkle.baseline), which gives the SMPL
@@ -120,6 +120,10 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     (mirror_average; betas averaged, anchors those of the window itself, moved with their joints):
     twice the network's work for a test-time average. The anchors have no mirror partners (the 32
     are not a symmetric set), so they are not averaged.
+
+    bf16: run the Sparkle's perception (PST and SAE, the matrix products that take most of the
+    time) under bfloat16 autocast, its outputs back in the points' dtype; the solver stays float32
+    (its SVDs have no bfloat16 kernels). Faster only on CPUs with bfloat16 instructions.
     """
     model.eval()
     align = model.cfg.view_align
@@ -132,7 +136,9 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     if mirror:
         pts, m = with_mirror(pts, m)
     if isinstance(model, Sparkle):
-        out = model.perceive(pts, m)
+        with torch.autocast(pts.device.type, dtype=torch.bfloat16, enabled=bf16):
+            out = model.perceive(pts, m)
+        out = {k: v.to(pts.dtype) if v.is_floating_point() else v for k, v in out.items()}
         confidence = joint_confidence(out["part_logits"], m)
         if smooth is not None:
             j = out["joints"].double().cpu().numpy()
