@@ -176,6 +176,14 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     return rows
 
 
+def _network_batch(players: int, window: int, points: int):
+    """A batch the network's cost is timed on: points B x T x N x 3 spread like a standing player,
+    its mask, and a sensor on -x for each point (read by view-aligned models)."""
+    g = torch.Generator().manual_seed(0)
+    pts = torch.randn(players, window, points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
+    return pts, torch.ones(players, window, points, dtype=torch.bool), torch.tensor([-20.0, 0.0]).expand(players, window, points, 2)
+
+
 def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: int = 5, threads: int = 1,
                configs=("cpu", "paper")) -> list[dict]:
     """Sparkle inference (estimate: FPS, network, swing-twist, SMPL outputs) for one batch of
@@ -189,10 +197,7 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     torch.set_num_threads(threads)
     body = load_body_model().data
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    g = torch.Generator().manual_seed(0)
-    pts = torch.randn(players, window, points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
-    mask = torch.ones(players, window, points, dtype=torch.bool)
-    sensor_xy = torch.tensor([-20.0, 0.0]).expand(players, window, points, 2)  # read by view-aligned models
+    pts, mask, sensor_xy = _network_batch(players, window, points)
     rows = []
     print(f"{players} players x {window} frames x {points} points, {threads} CPU thread(s), median of {repeats}")
     print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'mirror':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
@@ -238,10 +243,8 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3
     betas, pelvis = torch.zeros(players, 10), torch.zeros(players, window, 3)
     fb = F.fit_body(body, base.vertices)
     model = TrainConfig.load(find_config("model", "cpu")).build_model(body.data)
-    g = torch.Generator().manual_seed(0)
-    cloud = torch.randn(players, window, network_points, 3, generator=g) * torch.tensor([0.25, 0.25, 0.5]) + torch.tensor([0.0, 0.0, 1.0])
-    full = torch.ones(players, window, network_points, dtype=torch.bool)
-    net = _median_ms(lambda: estimate(model, cloud, full, sensor_xy=torch.tensor([-20.0, 0.0]).expand(players, window, network_points, 2), mirror=True), repeats)
+    cloud, full, seen_from = _network_batch(players, window, network_points)
+    net = _median_ms(lambda: estimate(model, cloud, full, sensor_xy=seen_from, mirror=True), repeats)
     rows = []
     print(f"{players} players x {window} frames, {threads} CPU thread(s), median of {repeats}; configs/pipeline/{config}.yaml otherwise")
     print(f"baseline: the network (cpu config, mirror pass, {network_points} points) {net:.1f} ms a batch")

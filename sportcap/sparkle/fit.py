@@ -135,8 +135,7 @@ def _skin(fb: FitBody, rel: torch.Tensor, v_rest: torch.Tensor, offset: torch.Te
     B x T x 24 x 4 x 4 from shaped rest vertices B x K x 3, then moved by offset B x T x 3."""
     B, T = rel.shape[:2]
     A = (fb.weights @ rel[..., :3, :].reshape(B, T, NUM_JOINTS, 12)).reshape(B, T, -1, 3, 4)
-    n = _apply(A[..., :3], fb.normals)
-    return _apply(A, v_rest[:, None]) + offset[:, :, None], n / n.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    return _apply(A, v_rest[:, None]) + offset[:, :, None], torch.nn.functional.normalize(_apply(A[..., :3], fb.normals), dim=-1, eps=1e-9)
 
 
 def pose_vertices(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -195,19 +194,10 @@ def prior_matrix(T: int, basis: torch.Tensor, cfg: FitConfig) -> torch.Tensor:
     """(K P) x (K P) Hessian of the prior and acceleration terms in the basis coefficients
     (P = 75 parameters a frame: 24 x 3 rotations, then the pelvis), ordered coefficient-major:
     kron(Phi^T (I + a D^T D) Phi, diag(1 / prior^2)), D the T-2 x T second difference."""
-    D = torch.zeros(max(T - 2, 0), T)
-    for t in range(T - 2):
-        D[t, t:t + 3] = torch.tensor([1.0, -2.0, 1.0])
+    D = torch.diff(torch.eye(T), n=2, dim=0)
     Q = basis.T @ (torch.eye(T) + cfg.accel_weight * D.T @ D) @ basis
     lam = torch.cat([torch.full((3 * NUM_JOINTS,), cfg.prior_rad ** -2), torch.full((3,), cfg.prior_m ** -2)])
     return torch.kron(Q, torch.diag(lam))
-
-
-def _cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """... x 3 cross products, broadcasting (torch.linalg.cross wants equal shapes, so copies)."""
-    ax, ay, az = a.unbind(-1)
-    bx, by, bz = b.unbind(-1)
-    return torch.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], -1)
 
 
 def normal_equations(lever: torch.Tensor, axes: torch.Tensor, e: torch.Tensor, normal: torch.Tensor, w: torch.Tensor,
@@ -227,7 +217,7 @@ def normal_equations(lever: torch.Tensor, axes: torch.Tensor, e: torch.Tensor, n
     eye = torch.eye(3)
     uw = lever * w[..., None, None]
     # 1. Along the normal: the row [u_j x n ..., n].
-    a = torch.cat([_cross(lever, normal[:, :, None]).reshape(B, N, 3 * J), normal], -1)  # B x N x P
+    a = torch.cat([torch.linalg.cross(lever, normal[:, :, None], dim=-1).reshape(B, N, 3 * J), normal], -1)  # B x N x P
     H = (a * w[..., None]).transpose(1, 2) @ a
     g = ((w * (e * normal).sum(-1))[..., None] * a).sum(1)
     # 2. The offset itself: rotation blocks (u_j . u_k) I - u_k u_j^T, [u_j]x against the pelvis,
@@ -237,7 +227,7 @@ def normal_equations(lever: torch.Tensor, axes: torch.Tensor, e: torch.Tensor, n
     rot = (dot[:, :, None, :, None] * eye[:, None, :] - M.transpose(2, 4)).reshape(B, 3 * J, 3 * J)
     side = skew(uw.sum(1)).reshape(B, 3 * J, 3)
     H = H + tangent_weight * torch.cat([torch.cat([rot, side], 2), torch.cat([side.transpose(1, 2), w.sum(1)[:, None, None] * eye], 2)], 1)
-    g = g + tangent_weight * torch.cat([_cross(uw, e[:, :, None]).sum(1).reshape(B, 3 * J), (w[..., None] * e).sum(1)], -1)
+    g = g + tangent_weight * torch.cat([torch.linalg.cross(uw, e[:, :, None], dim=-1).sum(1).reshape(B, 3 * J), (w[..., None] * e).sum(1)], -1)
     # 3. Into the corrections' axes: H <- A^T H A, g <- A^T g, A block-diagonal (identity for the pelvis).
     A = torch.cat([axes, eye.expand(B, 1, 3, 3)], 1)  # B x 25 x 3 x 3
     H = torch.einsum("bjxc,bjxky,bkyd->bjckd", A, H.reshape(B, J + 1, 3, J + 1, 3), A).reshape(B, 3 * J + 3, 3 * J + 3)
@@ -287,8 +277,8 @@ def fit(fb: FitBody, R: torch.Tensor, betas: torch.Tensor, pelvis: torch.Tensor,
         # w x (q_j - a_j J_j), a_j the subtree's weight and J_j the joint.
         vk, wk = v_rest[batch, nn], fb.weights[nn]  # B x T x N x 3, B x T x N x 24
         moved = _apply(rel[:, :, None, :, :3], vk[:, :, :, None])  # B x T x N x 24 x 3
-        n = _apply((wk @ rel[..., :3, :3].reshape(B, T, J, 9)).reshape(B, T, N, 3, 3), fb.normals[nn])
-        n = n / n.norm(dim=-1, keepdim=True).clamp_min(1e-9)  # the vertex's normal, posed
+        n = torch.nn.functional.normalize(_apply((wk @ rel[..., :3, :3].reshape(B, T, J, 9)).reshape(B, T, N, 3, 3), fb.normals[nn]),
+                                          dim=-1, eps=1e-9)  # the vertex's normal, posed
         q = torch.einsum("btnmc,mj->btnjc", wk[..., None] * moved, fb.subtree)  # B x T x N x 24 x 3
         lever = q - (wk @ fb.subtree)[..., None] * world[:, :, None, :, :3, 3]
         e = points - (q[..., 0, :] + offset[:, :, None])  # point minus vertex
