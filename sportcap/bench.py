@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -185,11 +186,12 @@ def _network_batch(players: int, window: int, points: int):
 
 
 def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: int = 5, threads: int = 1,
-               configs=("cpu", "paper")) -> list[dict]:
+               configs=("cpu", "paper"), bf16: bool = False) -> list[dict]:
     """Sparkle inference (estimate: FPS, network, swing-twist, SMPL outputs) for one batch of
     `players` windows, per model config and device (the GPU too when there is one), without and with
-    the mirror pass (estimate's `mirror`, which `sportcap process` runs). Random weights: the cost
-    does not depend on them. Person-frames/s = players x window / time."""
+    the mirror pass (estimate's `mirror`, which `sportcap process` runs), and with bf16 also with
+    the perception in bfloat16 on the CPU (`pose.bf16`). Random weights: the cost does not depend
+    on them. Person-frames/s = players x window / time."""
     from sportcap.sim.config import find_config
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig
@@ -200,31 +202,34 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     pts, mask, sensor_xy = _network_batch(players, window, points)
     rows = []
     print(f"{players} players x {window} frames x {points} points, {threads} CPU thread(s), median of {repeats}")
-    print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'mirror':>7s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
+    print(f"{'config':>7s} {'params':>11s} {'device':>7s} {'mirror':>7s} {'bf16':>5s} {'ms/batch':>9s} {'person-frames/s':>16s} {'frames/s (all players)':>23s}")
     for name in configs:
         model = TrainConfig.load(find_config("model", name)).build_model(body)
         n = sum(p.numel() for p in model.parameters())
         for dev in devices:
             m, p, k, at = model.to(dev), pts.to(dev), mask.to(dev), sensor_xy.to(dev)
-            for mirror in (False, True):
+            for mirror, half in itertools.product((False, True), (False, True) if bf16 and dev == "cpu" else (False,)):
 
-                def run(mirror=mirror):
-                    estimate(m, p, k, sensor_xy=at, mirror=mirror)
+                def run(mirror=mirror, half=half):
+                    estimate(m, p, k, sensor_xy=at, mirror=mirror, bf16=half)
                     if dev == "cuda":
                         torch.cuda.synchronize()
 
                 ms = _median_ms(run, repeats)
                 pf = players * window / ms * 1000
-                rows.append({"config": name, "parameters": n, "device": dev, "mirror": mirror, "ms": ms, "person_frames_per_s": pf})
-                print(f"{name:>7s} {n:11,d} {dev:>7s} {'yes' if mirror else 'no':>7s} {ms:9.1f} {pf:16.0f} {pf / players:23.1f}")
+                rows.append({"config": name, "parameters": n, "device": dev, "mirror": mirror, "bf16": half, "ms": ms,
+                             "person_frames_per_s": pf})
+                print(f"{name:>7s} {n:11,d} {dev:>7s} {'yes' if mirror else 'no':>7s} {'yes' if half else 'no':>5s} {ms:9.1f} {pf:16.0f} "
+                      f"{pf / players:23.1f}")
     return rows
 
 
-def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3, 5), repeats: int = 3, threads: int = 2,
-              config: str = "fit", network_points: int = 256) -> list[dict]:
+def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3, 5), basis=(None,), vertices=(None,),
+              refresh=(None,), repeats: int = 3, threads: int = 2, config: str = "fit", network_points: int = 256) -> list[dict]:
     """The fit of bodies to their points (sportcap.sparkle.fit) for one batch of `players`
     windows: ms a batch and a frame at the pipeline's stride (half the window), per points per
-    person-frame and Gauss-Newton iterations, the other settings from configs/pipeline/<config>.yaml;
+    person-frame, Gauss-Newton iterations, temporal basis size, body vertices and iterations
+    between searches (None: the config's), the other settings from configs/pipeline/<config>.yaml;
     beside it, as the baseline, the network's estimate on the same batch (cpu config, mirror pass,
     `network_points` points a frame as the pipeline samples them). The points are a scan of the
     mean body's front; the cost does not depend on where they lie."""
@@ -241,25 +246,28 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3
     base = PipelineConfig.load(config).pose.fit
     R = torch.eye(3).expand(players, window, 24, 3, 3).clone()
     betas, pelvis = torch.zeros(players, 10), torch.zeros(players, window, 3)
-    fb = F.fit_body(body, base.vertices)
     model = TrainConfig.load(find_config("model", "cpu")).build_model(body.data)
     cloud, full, seen_from = _network_batch(players, window, network_points)
     net = _median_ms(lambda: estimate(model, cloud, full, sensor_xy=seen_from, mirror=True), repeats)
     rows = []
     print(f"{players} players x {window} frames, {threads} CPU thread(s), median of {repeats}; configs/pipeline/{config}.yaml otherwise")
     print(f"baseline: the network (cpu config, mirror pass, {network_points} points) {net:.1f} ms a batch")
-    print(f"{'points':>7s} {'iters':>6s} {'ms/batch':>9s} {'ms/frame (stride ' + str(window // 2) + ')':>20s} {'x network':>10s}")
-    for n in points:
-        with torch.no_grad():  # n points per frame on the body's front, as a sensor on -x sees it
+    print(f"{'vertices':>8s} {'basis':>6s} {'refresh':>7s} {'points':>7s} {'iters':>6s} {'ms/batch':>9s} {'ms/frame (stride ' + str(window // 2) + ')':>20s} {'x network':>10s}")
+    for nv in vertices:
+        fb = F.fit_body(body, nv or base.vertices)
+        with torch.no_grad():  # the mean body's front, as a sensor on -x sees it
             v, nrm = F.pose_vertices(fb, R[:1, :1], betas[:1], pelvis[:1, :1])
         front = torch.nonzero(nrm[0, 0, :, 0] < -0.3)[:, 0]
-        pick = front[torch.linspace(0, len(front) - 1, n).long()]
-        pts = v[0, 0, pick].expand(players, window, n, 3)
-        mask = torch.ones(players, window, n, dtype=torch.bool)
-        at = torch.tensor([-20.0, 0.0]).expand(players, window, n, 2)
-        for k in iterations:
-            cfg = dataclasses.replace(base, iterations=k)
-            ms = _median_ms(lambda: F.fit(fb, R, betas, pelvis, pts, mask, at, cfg), repeats)
-            rows.append({"points": n, "iterations": k, "ms_batch": ms, "ms_frame": ms / (window // 2), "network_ms_batch": net})
-            print(f"{n:7d} {k:6d} {ms:9.1f} {ms / (window // 2):20.1f} {ms / net:10.2f}")
+        for n in points:
+            pick = front[torch.linspace(0, len(front) - 1, n).long()]
+            pts = v[0, 0, pick].expand(players, window, n, 3)
+            mask = torch.ones(players, window, n, dtype=torch.bool)
+            at = torch.tensor([-20.0, 0.0]).expand(players, window, n, 2)
+            for nb, nr, k in itertools.product(basis, refresh, iterations):
+                cfg = dataclasses.replace(base, iterations=k, basis=nb or base.basis, vertices=nv or base.vertices,
+                                          refresh=nr or base.refresh)
+                ms = _median_ms(lambda: F.fit(fb, R, betas, pelvis, pts, mask, at, cfg), repeats)
+                rows.append({"vertices": cfg.vertices, "basis": cfg.basis, "refresh": cfg.refresh, "points": n, "iterations": k,
+                             "ms_batch": ms, "ms_frame": ms / (window // 2), "network_ms_batch": net})
+                print(f"{cfg.vertices:8d} {cfg.basis:6d} {cfg.refresh:7d} {n:7d} {k:6d} {ms:9.1f} {ms / (window // 2):20.1f} {ms / net:10.2f}")
     return rows

@@ -94,7 +94,10 @@ def _process(args) -> int:
     s = process(args.log, args.out, cfg, calibration=args.calibration, progress=not args.quiet)
     for w in s["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
-    stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
+    ms = dict(s["per_stage_ms"])
+    ahead = ms.pop("read_ahead", 0.0)
+    stages = ", ".join(f"{k} {v:.1f}" + (f" (reading {ahead:.1f} in its thread, overlapped)" if k == "ingest" and ahead else "")
+                       for k, v in ms.items())
     print(
         f"processed {s['frames']} frames ({s['points_per_frame']} points each) into {s['tracks']} tracks in {s['seconds']:.1f} s "
         f"({s['frames_per_s']} frames/s; ms per frame: {stages}); wrote {', '.join(s['outputs'])} in {args.out}"
@@ -150,14 +153,15 @@ def _train(args) -> int:
 def _bench_pose(args) -> int:
     from sportcap.bench import bench_pose
 
-    bench_pose(players=args.players, configs=tuple(args.configs), threads=args.threads)
+    bench_pose(players=args.players, configs=tuple(args.configs), threads=args.threads, bf16=args.bf16)
     return 0
 
 
 def _bench_fit(args) -> int:
     from sportcap.bench import bench_fit
 
-    bench_fit(players=args.players, points=tuple(args.points), iterations=tuple(args.iterations), threads=args.threads)
+    bench_fit(players=args.players, points=tuple(args.points), iterations=tuple(args.iterations), basis=tuple(args.basis),
+              vertices=tuple(args.vertices), refresh=tuple(args.refresh), threads=args.threads)
     return 0
 
 
@@ -324,11 +328,15 @@ def build_parser() -> argparse.ArgumentParser:
     bp.add_argument("--players", type=int, default=22, help="windows in the batch (default 22)")
     bp.add_argument("--configs", nargs="+", default=["cpu", "paper"], help="model configs (default: cpu paper)")
     bp.add_argument("--threads", type=int, default=1, help="CPU threads (default 1)")
+    bp.add_argument("--bf16", action="store_true", help="also time the perception in bfloat16 on the CPU (pose.bf16)")
     bp.set_defaults(func=_bench_pose)
-    bf = b.add_parser("fit", help="speed of the fit of bodies to their points (pose.fit) per points and iterations")
+    bf = b.add_parser("fit", help="speed of the fit of bodies to their points (pose.fit) per points, iterations, basis, vertices and refresh")
     bf.add_argument("--players", type=int, default=22, help="windows in the batch (default 22)")
     bf.add_argument("--points", type=int, nargs="+", default=[30, 64], help="points per person-frame (default 30 64)")
     bf.add_argument("--iterations", type=int, nargs="+", default=[3, 5], help="Gauss-Newton iterations (default 3 5)")
+    bf.add_argument("--basis", type=int, nargs="+", default=[None], help="temporal basis sizes (default: the fit preset's)")
+    bf.add_argument("--vertices", type=int, nargs="+", default=[None], help="body vertices searched (default: the fit preset's)")
+    bf.add_argument("--refresh", type=int, nargs="+", default=[None], help="iterations between searches (default: the fit preset's)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")

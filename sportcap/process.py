@@ -28,9 +28,11 @@ from sportcap.export.rerun_log import RerunWriter
 from sportcap.export.tables import MotWriter, TracksCsvWriter
 from sportcap.formats import lidar_mcap
 from sportcap.ingest import frames, read_calibration
+from sportcap.ingest.read_ahead import ReadAhead
 from sportcap.sim.config import Number, Optional, find_config, validate
 from sportcap.sim.venue import load_venue
 from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
+from sportcap.sparkle.estimate import cpu_has_bf16
 from sportcap.sparkle.fit import FitConfig
 from sportcap.track import Tracker, TrackerConfig
 
@@ -82,6 +84,7 @@ class PipelineConfig:
     rrd: bool = True
     result_mcap: bool = True
     meshes: bool = False  # body meshes in session.rrd (about 160 kB a body a frame)
+    read_ahead: int = 4  # frames read ahead in a thread (0: read in the main thread)
 
     @staticmethod
     def load(path: str | os.PathLike | None = None) -> "PipelineConfig":
@@ -94,7 +97,7 @@ class PipelineConfig:
                 raise ValueError(f"{file}: not valid YAML ({str(e).splitlines()[0]})") from None
         if not isinstance(doc, dict):
             raise ValueError(f"{file}: expected a mapping of sections, got {type(doc).__name__}")
-        known = {"venue", "detector", "tracker", "pose", "outputs"}
+        known = {"venue", "ingest", "detector", "tracker", "pose", "outputs"}
         for key in doc:
             if key not in known:
                 raise ValueError(f"{file}: unknown key {key!r} (known: {', '.join(sorted(known))})")
@@ -102,8 +105,10 @@ class PipelineConfig:
         for key, value in outputs.items():
             if key not in ("rrd", "result_mcap", "meshes") or not isinstance(value, bool):
                 raise ValueError(f"{file}: outputs.{key}: expected rrd / result_mcap / meshes: true or false")
+        ingest = validate(doc.get("ingest") or {}, {"read_ahead": Optional(Number(0, 1000, integer=True))}, str(file), "ingest")
         return PipelineConfig(
             venue=str(doc.get("venue", "football")),
+            read_ahead=ingest.get("read_ahead", 4),
             detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
             tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
             pose=_pose_config(validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
@@ -119,13 +124,16 @@ def _pose_config(d: dict) -> PoseConfig:
 
 @dataclass
 class Timings:
-    """Seconds spent per stage, summed over frames."""
+    """Seconds spent per stage, summed over frames. ingest: waiting for the next frame; read_ahead:
+    the reading thread's own time, overlapped with the other stages (0 when reading in the main
+    thread)."""
 
     ingest: float = 0.0
     detect: float = 0.0
     track: float = 0.0
     pose: float = 0.0
     export: float = 0.0
+    read_ahead: float = 0.0
 
     def per_frame_ms(self, n: int) -> dict[str, float]:
         return {k: round(v / max(n, 1) * 1000, 3) for k, v in vars(self).items()}
@@ -168,6 +176,9 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
                      "bf16": pc.bf16, "fit": dataclasses.asdict(pc.fit)}
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
+    if capture is not None and config.pose.bf16 and not cpu_has_bf16():
+        warnings.append("pose.bf16: this CPU has no bfloat16 instructions (AVX512-BF16 or AMX), so the network runs "
+                        "several times slower in bfloat16 than in float32 here; set pose.bf16: false")
     poses = read_calibration(calibration) if calibration else lidar_mcap.read_poses(log)
     venue = load_venue(config.venue)
     detector = Detector(venue, config.detector)
@@ -197,8 +208,10 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     with ExitStack() as stack:  # on an error every writer drops its temporary file
         for w in writers:
             stack.enter_context(w)
+        stream = frames(log, poses, on_error=warnings.append)
+        reader = stack.enter_context(ReadAhead(stream, config.read_ahead)) if config.read_ahead else None
         t0 = time.perf_counter()
-        for frame in frames(log, poses, on_error=warnings.append):
+        for frame in reader or stream:
             t1 = time.perf_counter()
             _, predicted, _ = tracker.predict(frame.observed_ns) if n else (None, None, None)
             det = detector.detect(frame, predicted)
@@ -231,6 +244,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             done = capture.flush()
             t.pose += time.perf_counter() - t3
             write(done)
+        t.read_ahead = reader.busy_s if reader else 0.0
     bar.close()
     wall = time.perf_counter() - t_start
     written = [Path(w.path).name for w in writers]

@@ -347,3 +347,11 @@ def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(mode
         assert np.isfinite(b.bodies.body_pose).all() and np.isfinite(b.bodies.transl).all()
         moved |= not np.allclose(a.bodies.body_pose, b.bodies.body_pose)
     assert moved
+
+
+def test_bench_pose_times_float32_and_bf16(capsys):
+    from sportcap.bench import bench_pose
+
+    rows = bench_pose(players=1, window=4, points=16, repeats=1, configs=("cpu",), bf16=True)
+    assert [(r["mirror"], r["bf16"]) for r in rows if r["device"] == "cpu"] == [(False, False), (False, True), (True, False), (True, True)]
+    assert all(r["ms"] > 0 for r in rows) and "bf16" in capsys.readouterr().out

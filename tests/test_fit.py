@@ -148,6 +148,10 @@ def test_bench_fit_runs_and_reports_each_setting(capsys):
 
     rows = bench_fit(players=2, window=4, points=(8,), iterations=(2, 3), repeats=1, threads=1, network_points=32)
     assert [(r["points"], r["iterations"]) for r in rows] == [(8, 2), (8, 3)]
+    assert all((r["basis"], r["vertices"], r["refresh"]) == (5, 512, 1) for r in rows)  # configs/pipeline/fit.yaml's
+    rows = bench_fit(players=2, window=4, points=(8,), iterations=(2,), basis=(3, None), vertices=(256,), refresh=(2,),
+                     repeats=1, threads=1, network_points=32)
+    assert [(r["vertices"], r["basis"], r["refresh"]) for r in rows] == [(256, 3, 2), (256, 5, 2)]
     assert all(r["ms_batch"] > 0 and r["ms_frame"] == r["ms_batch"] / 2 and r["network_ms_batch"] > 0 for r in rows)
     out = capsys.readouterr().out
     assert "configs/pipeline/fit.yaml" in out and "baseline: the network" in out

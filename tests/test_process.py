@@ -47,7 +47,8 @@ def test_process_writes_every_output_and_tracks_the_players(session, tiny_checkp
     assert header[:13] == ["frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy", "length", "width", "height", "n_points", "confidence"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["frames"] == 30 and 5 <= summary["tracks"] <= 9 and not summary["damaged"]
-    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export"}
+    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export", "read_ahead"}
+    assert summary["per_stage_ms"]["read_ahead"] > 0  # read in its thread by default
     assert summary["pose"]["checkpoint"] == str(tiny_checkpoint) and summary["pose"]["meta"] == {"window": 8}
     # bodies.npz: a row per track of tracks.csv, a column per frame, NaN where the track was not reported
     bodies, rows = read_bodies(tmp_path / "bodies.npz"), read_tracks_csv(tmp_path / "tracks.csv")
@@ -101,6 +102,30 @@ def test_not_a_log_and_bad_config(session, tmp_path):
     cfg.write_text("tracker:\n  min_hitz: 3\n")
     r = _process(session / "session.mcap", tmp_path / "o2", "--config", str(cfg), "--no-pose")
     assert r.returncode == 1 and "min_hitz" in r.stderr and "p.yaml" in r.stderr
+
+
+def test_reading_ahead_gives_the_outputs_of_reading_in_the_main_thread(session, tiny_checkpoint, tmp_path):
+    cfg = tmp_path / "ra0.yaml"
+    cfg.write_text("ingest: {read_ahead: 0}\n")
+    for name, extra in (("ahead", ()), ("main", ("--config", str(cfg)))):
+        r = _process(session / "session.mcap", tmp_path / name, "--checkpoint", str(tiny_checkpoint), *extra)
+        assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "main" / "summary.json").read_text())["per_stage_ms"]["read_ahead"] == 0
+    for name in ("tracks.csv", "bodies.npz"):
+        assert (tmp_path / "ahead" / name).read_bytes() == (tmp_path / "main" / name).read_bytes(), name
+
+
+def test_ingest_read_ahead_is_a_validated_config_key(tmp_path):
+    from sportcap.process import PipelineConfig
+
+    cfg = tmp_path / "p.yaml"
+    cfg.write_text("ingest:\n  read_ahead: 2\n")
+    assert PipelineConfig.load(cfg).read_ahead == 2 and PipelineConfig.load(None).read_ahead == 4
+    for bad, key in (("read_ahead: -1", "ingest.read_ahead"), ("read_ahed: 2", "read_ahed")):
+        cfg.write_text(f"ingest:\n  {bad}\n")
+        with pytest.raises(ValueError) as e:
+            PipelineConfig.load(cfg)
+        assert str(e.value).startswith(f"{cfg}: ") and key in str(e.value) and "\n" not in str(e.value)
 
 
 def test_pose_blend_is_a_validated_config_key(tmp_path):
@@ -220,3 +245,19 @@ def test_a_tracks_fragments_are_its_points():
     coasting = SimpleNamespace(track_id=5, clusters=(), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
                                n_points=0, confidence=0.5)
     assert _result(0, 0, det, [mine, coasting]).point_track.tolist() == [-1, 4, -1, 4, 4]
+
+
+def test_bf16_on_a_cpu_without_bfloat16_instructions_is_warned_about(session, tiny_checkpoint, tmp_path, monkeypatch):
+    # on an AVX2-only CPU the network took 3.8 times as long in bfloat16 (sportcap bench pose --bf16)
+    import dataclasses
+
+    import sportcap.process as P
+
+    monkeypatch.setattr(P, "cpu_has_bf16", lambda: False)
+    cfg = P.PipelineConfig.load(None)
+    cfg = dataclasses.replace(cfg, rrd=False, result_mcap=False,
+                              pose=dataclasses.replace(cfg.pose, bf16=True, checkpoint=str(tiny_checkpoint)))
+    s = P.process(session / "session.mcap", tmp_path, cfg, progress=False)
+    assert [w for w in s["warnings"] if w.startswith("pose.bf16: this CPU has no bfloat16")] and not s["damaged"]
+    monkeypatch.setattr(P, "cpu_has_bf16", lambda: True)
+    assert not P.process(session / "session.mcap", tmp_path, cfg, progress=False)["warnings"]

@@ -1,10 +1,15 @@
 # sportcap process: the default pipeline. Sections: venue (a name in configs/venues or a YAML),
-# detector (sportcap.detect.DetectorConfig), tracker (sportcap.track.TrackerConfig), pose
-# (Sparkle body capture per track, sportcap.sparkle.capture), outputs.
+# ingest (reading the log), detector (sportcap.detect.DetectorConfig), tracker
+# (sportcap.track.TrackerConfig), pose (Sparkle body capture per track, sportcap.sparkle.capture),
+# outputs.
 # Unknown keys and wrong types are errors that name the key. The detector and tracker defaults
 # and what each setting means are documented in configs/pipeline/detector.yaml and tracker.yaml;
 # a section here only needs the keys it changes.
 venue: football
+ingest:
+  # Frames decoded ahead in a thread while the other stages work on the current one (the same
+  # outputs; memory holds this many frames more). 0: read in the main thread.
+  read_ahead: 4
 outputs:
   rrd: true          # session.rrd for rerun
   result_mcap: true  # result.mcap for Foxglove

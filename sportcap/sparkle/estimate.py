@@ -37,6 +37,14 @@ class BodyEstimate:
     rotations: np.ndarray  # B x T x 24 x 3 x 3: global_orient and body_pose as matrices
 
 
+def cpu_has_bf16() -> bool:
+    """Whether this CPU has bfloat16 matrix instructions (AVX512-BF16 or AMX), without which
+    bfloat16 autocast is emulated and several times slower than float32. torch exposes the test
+    only privately; where it is missing, assume it has them."""
+    check = [getattr(torch.cpu, n, None) for n in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    return any(f() for f in check if f is not None) or all(f is None for f in check)
+
+
 def prepare(points: torch.Tensor, mask: torch.Tensor, k: int = NUM_POINTS, sensor_xy: torch.Tensor | None = None):
     """Sample each frame to k points, normalise each window, trim unused padding; with sensor_xy
     (B x T x N x 2, the position of the sensor that saw each point) also the window's view azimuth
