@@ -349,6 +349,22 @@ def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(mode
     assert moved
 
 
+def test_the_fit_poses_the_shape_the_frames_are_emitted_with(model, body, monkeypatch):
+    # regression: the fit posed each window's own betas while the frames carry the track's running mean
+    import sportcap.sparkle.capture as C
+    from sportcap.sparkle.fit import FitConfig
+
+    network, fitted = [], []
+    real_estimate, real_fit = C.estimate, C.point_fit.fit
+    monkeypatch.setattr(C, "estimate", lambda *a, **k: network.append(real_estimate(*a, **k)) or network[-1])
+    monkeypatch.setattr(C.point_fit, "fit", lambda fb, R, betas, *a: fitted.append(betas.numpy().copy()) or real_fit(fb, R, betas, *a))
+    _run(model, CaptureConfig(window=8, fit=FitConfig(iterations=1)), _frames(), body)
+    # player 1 is in every window, first in each batch: its mean over the windows so far
+    seen = np.cumsum([est.betas[0] for est in network], 0) / np.arange(1, len(network) + 1)[:, None]
+    assert len(fitted) == len(network) >= 3 and not np.allclose(network[0].betas[0], network[1].betas[0])
+    assert np.allclose([b[0] for b in fitted], seen, atol=1e-6)
+
+
 def test_bench_pose_times_float32_and_bf16(capsys):
     from sportcap.bench import bench_pose
 

@@ -194,7 +194,9 @@ class Capture:
         R = est.rotations
         if self._fit_body is not None:
             pelvis = torch.from_numpy(est.joints[:, :, 0])
-            R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(est.betas), pelvis,
+            # fitted with the shape the frames are emitted with (the track's running mean), not this window's
+            shape = np.stack([self._betas[t][0] / self._betas[t][1] for t in ids]).astype(np.float32)
+            R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(shape), pelvis,
                                          pts[..., :3], torch.from_numpy(mask), pts[..., 3:5] if pts.shape[-1] >= 5 else None, cfg.fit)
             R, rest = R_fit.numpy(), rest + (p_fit - pelvis).double().numpy()
         return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
