@@ -161,7 +161,7 @@ def _bench_fit(args) -> int:
     from sportcap.bench import bench_fit
 
     bench_fit(players=args.players, points=tuple(args.points), iterations=tuple(args.iterations), basis=tuple(args.basis),
-              vertices=tuple(args.vertices), refresh=tuple(args.refresh), threads=args.threads)
+              vertices=tuple(args.vertices), refresh=tuple(args.refresh), repeats=args.repeats, threads=args.threads)
     return 0
 
 
@@ -337,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     bf.add_argument("--basis", type=int, nargs="+", default=[None], help="temporal basis sizes (default: the fit preset's)")
     bf.add_argument("--vertices", type=int, nargs="+", default=[None], help="body vertices searched (default: the fit preset's)")
     bf.add_argument("--refresh", type=int, nargs="+", default=[None], help="iterations between searches (default: the fit preset's)")
+    bf.add_argument("--repeats", type=int, default=3, help="timed runs per setting, the median reported (default 3)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
