@@ -87,7 +87,15 @@ def test_points_carry_ground_truth_labels(session):
 
 def test_same_seed_same_session(session, tmp_path):
     out, _ = session
-    simulate(SimConfig(**SMALL), tmp_path, progress=False)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        simulate(SimConfig(**SMALL), tmp_path, progress=False)
+        # regression: simulate left torch on one thread, and the demo's pose stage, run next in the
+        # same process, at about 60 % of its speed
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(threads)
     a, b = np.load(out / "gt.npz"), np.load(tmp_path / "gt.npz")
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])

@@ -9,6 +9,7 @@ nothing but the ground truth grows with the session.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -204,6 +205,22 @@ class _Sweep:
         )
 
 
+@contextlib.contextmanager
+def _one_torch_thread():
+    """torch on one thread for the whole simulation, then the caller's count again. One thread:
+    its worker thread and warp take the cores, and the session does not depend on the caller's
+    count (float sums differ in the last bit between thread counts). Restored: the demo processes
+    the session next in the same process, and a pose stage left on one thread ran at about 60 % of
+    its speed."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+@_one_torch_thread()
 def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) -> SimResult:
     """Write session.mcap, gt.npz, gt_tracks.txt and scene.json into out_dir."""
     from tqdm import tqdm
@@ -236,10 +253,9 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
     bar = tqdm(total=n_frames, unit="frame", desc="simulating", disable=not progress)
     # Pose the next samples in a worker thread while warp refits and casts this one: both release
     # the GIL, so the two cores overlap the skinning with the ray casting.
-    torch.set_num_threads(1)
     pool = ThreadPoolExecutor(max_workers=1)
-    ahead: deque = deque(pool.submit(_pose, model, shaped, motion, k, j0) for k in range(min(2, S)))
     with pool, LidarMcapWriter(mcap_path, poses, metadata=meta) as writer:
+        ahead: deque = deque(pool.submit(_pose, model, shaped, motion, k, j0) for k in range(min(2, S)))
         for s in range(S):
             verts, joints = ahead.popleft().result()
             if s + 2 < S:
