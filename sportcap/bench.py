@@ -132,6 +132,51 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     return rows
 
 
+def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: int = 201, repeats: int = 5,
+                   config: str | None = None, threads: int = 2) -> list[dict]:
+    """`sportcap process` (the pipeline config `config`, default: default) on one simulated
+    session of held-out motion, against the same config reading the log in the main thread
+    (`ingest.read_ahead: 0`) as the baseline, the two alternated `repeats` times in this process so
+    that the machine's drifts fall on both. Prints each run's frames/s and per-stage ms, the
+    medians and their ratio, and whether every run gave the same tracks.csv and bodies.npz bytes.
+    The session is simulated once into workdir and reused while the simulator's version is the same."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    from sportcap.process import PipelineConfig, process
+    from sportcap.sim.session import SimConfig, is_current, simulate
+
+    torch.set_num_threads(threads)
+    session = Path(workdir) / f"open-{players}p-{duration_s:g}s-seed{seed}-val"
+    if not is_current(session):
+        print(f"simulating {session.name} ...")
+        simulate(SimConfig(players=players, duration_s=duration_s, seed=seed, motion_split="val"), session, progress=False)
+    cfg = PipelineConfig.load(config)
+    variants = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=4),
+                "main thread": dataclasses.replace(cfg, read_ahead=0)}
+    rows, outputs = [], []
+    print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), alternated {repeats} times")
+    print(f"{'variant':>12s} {'run':>4s} {'frames/s':>9s}  ms a frame")
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(repeats):
+            for name, c in variants.items():
+                out = Path(tmp) / name.replace(" ", "_")
+                s = process(session / "session.mcap", out, c, progress=False)
+                outputs.append({f: (out / f).read_bytes() for f in ("tracks.csv", "bodies.npz") if (out / f).exists()})
+                rows.append({"variant": name, "run": i, "frames_per_s": s["frames_per_s"], "per_stage_ms": s["per_stage_ms"]})
+                stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
+                print(f"{name:>12s} {i:4d} {s['frames_per_s']:9.2f}  {stages}")
+    med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in variants}
+    same = all(o == outputs[0] for o in outputs)  # every run of both variants
+    # each run against the baseline run right after it: the machine's slow drifts cancel in a pair
+    paired = float(np.median([a["frames_per_s"] / b["frames_per_s"] for a, b in zip(rows[::2], rows[1::2])]))
+    print(f"median frames/s: read ahead {med['read ahead']:.2f}, main thread {med['main thread']:.2f} "
+          f"(ratio {med['read ahead'] / med['main thread']:.3f}); median of the paired ratios {paired:.3f}; "
+          f"outputs {'byte-identical' if same else 'DIFFER'}")
+    return rows
+
+
 SPEED_BANDS = (0.0, 0.5, 2.0, 4.0, 6.0, 12.0)  # m/s: standing, walking, jogging, running, sprinting
 
 

@@ -120,6 +120,14 @@ def _eval_pose(args) -> int:
     return main_eval_pose(args.rest)
 
 
+def _bench_pipeline(args) -> int:
+    from sportcap.bench import bench_pipeline
+
+    bench_pipeline(args.workdir, players=args.players, duration_s=args.duration, seed=args.seed, repeats=args.repeats,
+                   config=args.config, threads=args.threads)
+    return 0
+
+
 def _bench_tracking(args) -> int:
     from sportcap.bench import bench_tracking
 
@@ -340,6 +348,15 @@ def build_parser() -> argparse.ArgumentParser:
     bf.add_argument("--repeats", type=int, default=3, help="timed runs per setting, the median reported (default 3)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
+    bl = b.add_parser("pipeline", help="sportcap process with the log read ahead in a thread against reading it in the main thread, alternated")
+    bl.add_argument("--workdir", default="out/bench", type=Path, help="where the session is simulated once and reused (default out/bench)")
+    bl.add_argument("--players", type=int, default=22, help="players (default 22)")
+    bl.add_argument("--duration", type=float, default=10.0, help="seconds of play (default 10)")
+    bl.add_argument("--seed", type=int, default=201, help="simulation seed, held-out motion (default 201)")
+    bl.add_argument("--repeats", type=int, default=5, help="runs of each variant, alternated (default 5)")
+    bl.add_argument("--config", default=None, help="pipeline config, a name in configs/pipeline or a YAML (default: default)")
+    bl.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    bl.set_defaults(func=_bench_pipeline)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
     bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")
     bt.add_argument("--seeds", type=int, nargs="+", default=[101, 102], help="simulation seeds (default 101 102; the tests use others)")

@@ -63,3 +63,13 @@ def test_stopping_early_stops_the_thread_and_closes_the_source():
 def test_depth_must_be_positive():
     with pytest.raises(ValueError, match="depth"):
         ReadAhead([], depth=0)
+
+
+def test_bench_pipeline_alternates_the_two_readers_and_compares_their_outputs(tmp_path, capsys):
+    from sportcap.bench import bench_pipeline
+
+    rows = bench_pipeline(tmp_path, players=3, duration_s=1.0, seed=5, repeats=2, config=None, threads=1)
+    assert [r["variant"] for r in rows] == ["read ahead", "main thread"] * 2
+    assert all(r["frames_per_s"] > 0 and set(r["per_stage_ms"]) >= {"ingest", "pose"} for r in rows)
+    out = capsys.readouterr().out
+    assert "median of the paired ratios" in out and "outputs byte-identical" in out
