@@ -138,7 +138,8 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     session of held-out motion, against the same config reading the log in the main thread
     (`ingest.read_ahead: 0`) as the baseline, the two alternated `repeats` times in this process so
     that the machine's drifts fall on both. Prints each run's frames/s and per-stage ms, the
-    medians and their ratio, and whether every run gave the same tracks.csv and bodies.npz bytes.
+    medians and their ratio, the median of each pair's ratio (a run against the baseline run after
+    it), and whether every run gave the same tracks.csv and bodies.npz bytes.
     The session is simulated once into workdir and reused while the simulator's version is the same."""
     import dataclasses
     import tempfile
