@@ -154,7 +154,7 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
         print(f"simulating {session.name} ...")
         simulate(SimConfig(players=players, duration_s=duration_s, seed=seed, motion_split="val"), session, progress=False)
     cfg = PipelineConfig.load(config)
-    variants = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=4),
+    variants = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead),
                 "main thread": dataclasses.replace(cfg, read_ahead=0)}
     rows, outputs = [], []
     print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), alternated {repeats} times")

@@ -108,7 +108,7 @@ class PipelineConfig:
         ingest = validate(doc.get("ingest") or {}, {"read_ahead": Optional(Number(0, 1000, integer=True))}, str(file), "ingest")
         return PipelineConfig(
             venue=str(doc.get("venue", "football")),
-            read_ahead=ingest.get("read_ahead", 4),
+            read_ahead=ingest.get("read_ahead", PipelineConfig.read_ahead),
             detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
             tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
             pose=_pose_config(validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
@@ -211,7 +211,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         stream = frames(log, poses, on_error=warnings.append)
         reader = stack.enter_context(ReadAhead(stream, config.read_ahead)) if config.read_ahead else None
         t0 = time.perf_counter()
-        for frame in reader or stream:
+        for frame in stream if reader is None else reader:
             t1 = time.perf_counter()
             _, predicted, _ = tracker.predict(frame.observed_ns) if n else (None, None, None)
             det = detector.detect(frame, predicted)

@@ -195,11 +195,16 @@ class Capture:
         if self._fit_body is not None:
             pelvis = torch.from_numpy(est.joints[:, :, 0])
             # fitted with the shape the frames are emitted with (the track's running mean), not this window's
-            shape = np.stack([self._betas[t][0] / self._betas[t][1] for t in ids]).astype(np.float32)
+            shape = np.stack([self._shape(t) for t in ids]).astype(np.float32)
             R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(shape), pelvis,
                                          pts[..., :3], torch.from_numpy(mask), pts[..., 3:5] if pts.shape[-1] >= 5 else None, cfg.fit)
             R, rest = R_fit.numpy(), rest + (p_fit - pelvis).double().numpy()
         return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
+
+    def _shape(self, track: int) -> np.ndarray:
+        """(NUM_BETAS,) the track's shape: the running mean of its windows' betas."""
+        total, n = self._betas[track]
+        return total / n
 
     def _emit(self, result: FrameResult, sums: dict[int, dict[str, np.ndarray]]) -> FrameResult:
         """The frame with its tracks' bodies: the weighted means of their windows' (NaN for none)."""
@@ -211,8 +216,7 @@ class Capture:
             R = torch.from_numpy(np.stack([acc["R"] for _, _, acc in rows]))  # weighted sums: scale does not move the nearest rotation
             aa = matrix_to_axis_angle(nearest_rotation(R).reshape(-1, 3, 3)).numpy().reshape(len(rows), -1)
             for (i, tid, acc), pose in zip(rows, aa):
-                total, n = self._betas[tid]
-                betas = total / n
+                betas = self._shape(tid)
                 w = acc["w"]
                 for name, value in (("joints", acc["joints"] / w), ("anchors", acc["anchors"] / w), ("global_orient", pose[:3]),
                                     ("body_pose", pose[3:]), ("betas", betas), ("transl", acc["rest"] / w - self.pelvis_dirs @ betas),
