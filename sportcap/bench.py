@@ -132,49 +132,78 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     return rows
 
 
+PIPELINE_BASELINES = ("main-thread", "system-allocator")
+
+
 def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: int = 201, repeats: int = 5,
-                   config: str | None = None, threads: int = 2) -> list[dict]:
+                   config: str | None = None, threads: int = 2, baseline: str = "main-thread") -> list[dict]:
     """`sportcap process` (the pipeline config `config`, default: default) on one simulated
-    session of held-out motion, against the same config reading the log in the main thread
-    (`ingest.read_ahead: 0`) as the baseline, the two alternated `repeats` times in this process so
-    that the machine's drifts fall on both. Prints each run's frames/s and per-stage ms, the
-    medians and their ratio, the median of each pair's ratio (a run against the baseline run after
-    it), and whether every run gave the same tracks.csv and bodies.npz bytes.
-    The session is simulated once into workdir and reused while the simulator's version is the same."""
+    session of held-out motion against a baseline, the two alternated `repeats` times so that the
+    machine's drifts fall on both. Baselines: "main-thread", the same config reading the log in the
+    main thread (`ingest.read_ahead: 0`), both run in this process; "system-allocator", the same
+    config in a child process each, with freed memory kept for reuse (sportcap.allocator, what the
+    CLI does) against the C library's allocator as it is (SPORTCAP_ALLOCATOR=system). Prints each
+    run's frames/s and per-stage ms, the medians and their ratio, the median of each pair's ratio
+    (a run against the baseline run after it), and whether every run gave the same tracks.csv and
+    bodies.npz bytes. The session is simulated once into workdir and reused while the simulator's
+    version is the same."""
     import dataclasses
+    import json
+    import os
+    import subprocess
+    import sys
     import tempfile
     from pathlib import Path
 
+    from sportcap.allocator import ENV
     from sportcap.process import PipelineConfig, process
     from sportcap.sim.session import SimConfig, is_current, simulate
 
+    if baseline not in PIPELINE_BASELINES:
+        raise ValueError(f"bench pipeline: unknown baseline {baseline!r} (known: {', '.join(PIPELINE_BASELINES)})")
     torch.set_num_threads(threads)
     session = Path(workdir) / f"open-{players}p-{duration_s:g}s-seed{seed}-val"
     if not is_current(session):
         print(f"simulating {session.name} ...")
         simulate(SimConfig(players=players, duration_s=duration_s, seed=seed, motion_split="val"), session, progress=False)
+    log = session / "session.mcap"
     cfg = PipelineConfig.load(config)
-    variants = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead),
-                "main thread": dataclasses.replace(cfg, read_ahead=0)}
+    if baseline == "main-thread":
+        configs = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead),
+                   "main thread": dataclasses.replace(cfg, read_ahead=0)}
+
+        def run(name: str, out: Path) -> dict:
+            return process(log, out, configs[name], progress=False)
+    else:
+        allocators = {"kept memory": "keep", "system": "system"}
+
+        def run(name: str, out: Path) -> dict:
+            env = os.environ | {ENV: allocators[name], "OMP_NUM_THREADS": str(threads)}
+            cmd = [sys.executable, "-m", "sportcap.cli", "process", str(log), "--out", str(out), "--quiet"]
+            r = subprocess.run(cmd + (["--config", config] if config else []), env=env, capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(f"bench pipeline: sportcap process failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}")
+            return json.loads((out / "summary.json").read_text())
+    names = list(configs if baseline == "main-thread" else allocators)
     rows, outputs = [], []
-    print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), alternated {repeats} times")
+    print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), baseline {baseline}, alternated {repeats} times")
     print(f"{'variant':>12s} {'run':>4s} {'frames/s':>9s}  ms a frame")
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
-            for name, c in variants.items():
+            for name in names:
                 out = Path(tmp) / name.replace(" ", "_")
-                s = process(session / "session.mcap", out, c, progress=False)
+                s = run(name, out)
                 outputs.append({f: (out / f).read_bytes() for f in ("tracks.csv", "bodies.npz") if (out / f).exists()})
                 rows.append({"variant": name, "run": i, "frames_per_s": s["frames_per_s"], "per_stage_ms": s["per_stage_ms"]})
                 stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
                 print(f"{name:>12s} {i:4d} {s['frames_per_s']:9.2f}  {stages}")
-    med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in variants}
+    med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in names}
     same = all(o == outputs[0] for o in outputs)  # every run of both variants
     # each run against the baseline run right after it: the machine's slow drifts cancel in a pair
     paired = float(np.median([a["frames_per_s"] / b["frames_per_s"] for a, b in zip(rows[::2], rows[1::2])]))
-    print(f"median frames/s: read ahead {med['read ahead']:.2f}, main thread {med['main thread']:.2f} "
-          f"(ratio {med['read ahead'] / med['main thread']:.3f}); median of the paired ratios {paired:.3f}; "
-          f"outputs {'byte-identical' if same else 'DIFFER'}")
+    a, b = names
+    print(f"median frames/s: {a} {med[a]:.2f}, {b} {med[b]:.2f} (ratio {med[a] / med[b]:.3f}); "
+          f"median of the paired ratios {paired:.3f}; outputs {'byte-identical' if same else 'DIFFER'}")
     return rows
 
 

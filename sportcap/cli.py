@@ -124,7 +124,7 @@ def _bench_pipeline(args) -> int:
     from sportcap.bench import bench_pipeline
 
     bench_pipeline(args.workdir, players=args.players, duration_s=args.duration, seed=args.seed, repeats=args.repeats,
-                   config=args.config, threads=args.threads)
+                   config=args.config, threads=args.threads, baseline=args.baseline)
     return 0
 
 
@@ -229,6 +229,7 @@ def _demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from sportcap.bench import PIPELINE_BASELINES
     from sportcap.motion.library import DEFAULT_LIBRARY
 
     p = argparse.ArgumentParser(prog="sportcap", description="Multi-LiDAR player tracking and Sparkle body capture.")
@@ -348,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     bf.add_argument("--repeats", type=int, default=3, help="timed runs per setting, the median reported (default 3)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
-    bl = b.add_parser("pipeline", help="sportcap process with the log read ahead in a thread against reading it in the main thread, alternated")
+    bl = b.add_parser("pipeline", help="sportcap process against a baseline (the log read in the main thread, or the system allocator), alternated")
     bl.add_argument("--workdir", default="out/bench", type=Path, help="where the session is simulated once and reused (default out/bench)")
     bl.add_argument("--players", type=int, default=22, help="players (default 22)")
     bl.add_argument("--duration", type=float, default=10.0, help="seconds of play (default 10)")
@@ -356,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--repeats", type=int, default=5, help="runs of each variant, alternated (default 5)")
     bl.add_argument("--config", default=None, help="pipeline config, a name in configs/pipeline or a YAML (default: default)")
     bl.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    bl.add_argument("--baseline", choices=PIPELINE_BASELINES, default="main-thread",
+                    help="main-thread: reading the log in the main thread, in this process (default); "
+                         "system-allocator: the C library's allocator as it is, each run in a child process")
     bl.set_defaults(func=_bench_pipeline)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
     bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")
@@ -369,7 +373,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from sportcap.allocator import keep_freed_memory
+
     argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        keep_freed_memory()
+    except ValueError as e:
+        print(f"sportcap: {e}", file=sys.stderr)
+        return 1
     if argv[:1] == ["eval"]:  # its own parser (argparse cannot pass "--help" through a subcommand)
         return _eval(argparse.Namespace(rest=argv[1:]))
     if argv[:1] == ["eval-pose"]:
