@@ -2,11 +2,11 @@
 
 Every frame the pipeline allocates and frees the same large arrays: the network's activations for
 22 players are tens of MB a layer. glibc serves each request above its mmap threshold (at most
-32 MiB, however it adapts) with a fresh mmap and unmaps it on free, so the next frame's array
-page-faults in again and the kernel zeroes every page first: about a million page faults per
-network batch, a fifth of the pose stage's time (README, Speed). Raising the mmap and trim
-thresholds serves those arrays from the heap, whose freed chunks are reused; memory then stays at
-its peak instead of falling between frames, and the peak does not move (tools/bench_memory.py).
+32 MiB, however it adapts) with a fresh mmap and unmaps it on free, so the next batch's array
+page-faults in again and the kernel zeroes every page first: about 100,000 page faults per
+network batch of 22 players at 256 points. Raising the mmap and trim thresholds serves those
+arrays from the heap, whose freed chunks are reused; memory then stays near its peak instead of
+falling between frames. README, Measured numbers, has what it gains and costs.
 
 jemalloc or tcmalloc (what PyTorch's CPU tuning guides suggest) would do the same, but only as a
 system library preloaded before the interpreter starts; glibc's own `mallopt` can be called at any

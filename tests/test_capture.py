@@ -114,7 +114,7 @@ def _run(model, cfg, frames, body=None):
     return out + cap.flush(), most_pending, cap
 
 
-def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model):
+def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model, body):
     central, pending, _ = _run(model, CaptureConfig(window=8, temporal=True, blend=False), _frames())
     assert [r.frame for r in central] == list(range(21))
     assert pending <= 8 - (8 - 4) // 2  # at most T - (T - S) / 2 frames held back
@@ -132,6 +132,13 @@ def test_capture_streams_every_frame_once_in_order_with_bounded_delay(model):
     assert np.all(np.abs(r.skeletons[:, :, 0].mean(1) - r.position[:, 0]) < 5.0)
     # one betas per track: the running mean, the same in every row of a frame's track
     assert np.allclose(out[5].bodies.betas[0], out[2].bodies.betas[0])  # frames 2-5 leave with window 1
+    # the skeletons are the emitted SMPL bodies' joints; the network's own are sparkle_joints
+    for r in out[::5]:
+        b = r.bodies
+        with torch.no_grad():
+            posed = body(*(torch.from_numpy(np.asarray(x, np.float32)) for x in (b.global_orient, b.body_pose, b.betas, b.transl)))
+        assert np.allclose(posed.joints.numpy(), r.skeletons, atol=1e-4)
+        assert b.sparkle_joints.shape == r.skeletons.shape and not np.allclose(b.sparkle_joints, r.skeletons, atol=1e-3)
 
 
 def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(model):
@@ -148,7 +155,7 @@ def test_capture_is_deterministic_and_takes_each_frame_from_its_central_window(m
     for f in (4, 5, 6, 7):
         r = a[f]
         for row, tid in enumerate(r.track_ids.tolist()):
-            assert np.allclose(r.skeletons[row], est.joints[tid - 1, f - 2], atol=1e-5), (f, tid)
+            assert np.allclose(r.bodies.sparkle_joints[row], est.joints[tid - 1, f - 2], atol=1e-5), (f, tid)
 
 
 def test_the_solver_runs_on_the_temporally_adjusted_skeleton(model):
@@ -273,14 +280,14 @@ def test_capture_blends_the_windows_a_frame_is_in_by_its_place_in_each(model):
     r = out[5]
     for row, tid in enumerate(r.track_ids.tolist()):
         want = (ests[0].joints[tid - 1, 7] + 7 * ests[1].joints[tid - 1, 3]) / 8
-        assert np.allclose(r.skeletons[row], want, atol=1e-5), tid
+        assert np.allclose(r.bodies.sparkle_joints[row], want, atol=1e-5), tid
         R = [Rotation.from_rotvec(e.global_orient[tid - 1, p]).as_matrix() for e, p in zip(ests, (7, 3))]
         mean = nearest_rotation(torch.from_numpy(R[0] + 7 * R[1])).numpy()  # their weighted chordal mean
         assert np.allclose(Rotation.from_rotvec(r.bodies.global_orient[row]).as_matrix(), mean, atol=1e-4), tid
     # frame 0 is in window 0 only (no window starts before the log): that window's body
     pts, mask = _pack([1], win(-2), 256)
     first = estimate(model, torch.from_numpy(pts), torch.from_numpy(mask), mirror=cfg.mirror)
-    assert np.allclose(out[0].skeletons[0], first.joints[0, 2], atol=1e-5)
+    assert np.allclose(out[0].bodies.sparkle_joints[0], first.joints[0, 2], atol=1e-5)
 
 
 def test_rotation_mean_is_halfway_and_a_rotation():
@@ -332,7 +339,7 @@ def test_the_mirror_pass_averages_each_window_with_its_mirror_image(model):
     assert not np.allclose(both.joints, plain.joints, atol=1e-3)  # the mirror image is another input
 
 
-def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(model, body):
+def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_networks_skeleton(model, body):
     from sportcap.sparkle.fit import FitConfig
 
     with pytest.raises(ValueError, match="body model"):
@@ -342,11 +349,11 @@ def test_the_fit_moves_the_bodies_towards_their_points_and_not_the_skeleton(mode
     assert [r.frame for r in fitted] == list(range(21)) and cap.forward_calls == 6
     moved = False
     for a, b in zip(plain, fitted):
-        assert np.array_equal(a.skeletons, b.skeletons, equal_nan=True)  # the network's joints stay
+        assert np.array_equal(a.bodies.sparkle_joints, b.bodies.sparkle_joints, equal_nan=True)  # the network's joints stay
         assert np.array_equal(a.bodies.betas, b.bodies.betas, equal_nan=True)
         assert np.isfinite(b.bodies.body_pose).all() and np.isfinite(b.bodies.transl).all()
-        moved |= not np.allclose(a.bodies.body_pose, b.bodies.body_pose)
-    assert moved
+        moved |= not np.allclose(a.bodies.body_pose, b.bodies.body_pose) and not np.allclose(a.skeletons, b.skeletons)
+    assert moved  # and the skeletons, the bodies' joints, with them
 
 
 def test_the_fit_poses_the_shape_the_frames_are_emitted_with(model, body, monkeypatch):

@@ -35,8 +35,9 @@ def truth(body, tmp_path_factory):
     return out, dict(betas=betas, global_orient=go, body_pose=bp, transl=transl, joints=joints)
 
 
-def _bodies(path, gt, offset=(0.0, 0.0, 0.0), drop_frames=()):
-    """bodies.npz of tracks 12, 7, 9 following players 1, 2, 3 (that order), offset in metres."""
+def _bodies(path, gt, offset=(0.0, 0.0, 0.0), drop_frames=(), sparkle=True):
+    """bodies.npz of tracks 12, 7, 9 following players 1, 2, 3 (that order), offset in metres;
+    sparkle=False: the layout from before sparkle_joints (the network's skeleton in `joints`)."""
     order = [0, 1, 2]
     off = np.asarray(offset, np.float32)
     joints = gt["joints"][order] + off
@@ -45,7 +46,9 @@ def _bodies(path, gt, offset=(0.0, 0.0, 0.0), drop_frames=()):
                   joints=joints[[1, 2, 0]], anchors=np.zeros((3, T, 32, 3), np.float32),
                   global_orient=gt["global_orient"][[1, 2, 0]], body_pose=gt["body_pose"][[1, 2, 0]],
                   betas=gt["betas"][[1, 2, 0]], transl=transl[[1, 2, 0]], joint_confidence=np.ones((3, T, 24), np.float32))
-    for name in ("joints", "anchors", "global_orient", "body_pose", "transl", "joint_confidence"):
+    if sparkle:
+        arrays["sparkle_joints"] = arrays["joints"]
+    for name in set(arrays) - {"track_ids", "timestamps_ns", "betas"}:
         arrays[name] = arrays[name].copy()
         arrays[name][:, list(drop_frames)] = np.nan
     path.mkdir(exist_ok=True)
@@ -87,12 +90,13 @@ def test_a_global_offset_is_the_global_error_only(truth, tmp_path, capsys):
     assert code == 0 and "within 30 m of a sensor" in out
 
 
-def test_the_skeleton_and_the_smpl_body_are_scored_apart(truth, tmp_path, capsys):
+@pytest.mark.parametrize("skeleton", ["sparkle_joints", "joints"], ids=["layout", "before-sparkle-joints"])
+def test_the_skeleton_and_the_smpl_body_are_scored_apart(truth, tmp_path, capsys, skeleton):
     folder, gt = truth
-    pred = _bodies(tmp_path / "pred", gt)
+    pred = _bodies(tmp_path / "pred", gt, sparkle=skeleton == "sparkle_joints")
     with np.load(pred / "bodies.npz") as f:
         arrays = dict(f)
-    arrays["joints"][:, :, 20, 2] += 0.24  # one wrist of the skeleton 240 mm high; the SMPL parameters exact
+    arrays[skeleton][:, :, 20, 2] += 0.24  # one wrist of the skeleton 240 mm high; the SMPL parameters exact
     with open(pred / "bodies.npz", "wb") as f:
         np.savez(f, **arrays)
     code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
@@ -126,7 +130,7 @@ def test_a_tracks_table_beside_the_bodies_breaks_down_by_points(truth, tmp_path,
     pred = _bodies(tmp_path / "pred", gt, drop_frames=(5,))
     with np.load(pred / "bodies.npz") as f:
         arrays = dict(f)
-    arrays["joints"][0] += [0.0, 0.1, 0.0]  # track 7 (player 2): its skeleton 100 mm off
+    arrays["sparkle_joints"][0] += [0.0, 0.1, 0.0]  # track 7 (player 2): its skeleton 100 mm off
     with open(pred / "bodies.npz", "wb") as f:
         np.savez(f, **arrays)
     rows = ["frame,timestamp_ns,track_id,x,y,z,vx,vy,length,width,height,n_points,confidence"]

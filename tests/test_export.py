@@ -337,10 +337,15 @@ def test_bodies_round_trip(tmp_path, monkeypatch, block_bytes, open_files):
                 assert np.isnan(got).all()
             else:
                 np.testing.assert_array_equal(got, r.skeletons[row])
+                np.testing.assert_array_equal(d["sparkle_joints"][tid - 1, r.frame], r.bodies.sparkle_joints[row])
                 np.testing.assert_array_equal(d["body_pose"][tid - 1, r.frame], r.bodies.body_pose[row])
     assert np.isnan(d["transl"][0, 5:]).all() and np.isfinite(d["transl"][0, :5]).all()  # id 1: frames 0-4 only
     np.testing.assert_allclose(d["betas"][0], 1 + 4 / 100)  # the track's last row
     assert np.isnan(d["betas"][4]).all()  # id 5: never estimated
+    # a file from before sparkle_joints existed (the network's skeleton was `joints`) still reads
+    old = {k: v for k, v in d.items() if k != "sparkle_joints"}
+    np.savez(tmp_path / "old.npz", **old)
+    assert set(read_bodies(tmp_path / "old.npz")) == set(old)
 
 
 def test_bodies_transl_follows_the_tracks_final_betas(tmp_path):

@@ -18,8 +18,8 @@ Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
   posed through the body model) in the venue frame; J Err(L): after subtracting each body's own
   pelvis (root-relative MPJPE);
 - V Err(G) / V Err(L): the same over the mesh vertices;
-- skeleton J Err(G) / (L): the same for `bodies.npz`'s `joints` (the network's skeleton after the
-  temporal step), which the SMPL body is solved from;
+- skeleton J Err(G) / (L): the same for `bodies.npz`'s `sparkle_joints` (the network's skeleton
+  after the temporal step), which the SMPL body is solved from (`joints` in files from before it);
 - Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included);
 - heading: the ground-plane angle between where the body faces and where the player faces, and
   the share of player-frames more than 90 degrees off (% facing flipped: front and back confused).
@@ -277,7 +277,7 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
             ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
             heading = heading_error_deg(batch_rodrigues(torch.as_tensor(p_aa[s, :3])), batch_rodrigues(torch.as_tensor(g_aa[s, :3]))).numpy()
         gj, qj = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
-        sj = pred["joints"][k[s], t[s]].astype(np.float64)
+        sj = pred["sparkle_joints" if "sparkle_joints" in pred else "joints"][k[s], t[s]].astype(np.float64)
         gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
         mm = lambda x: 1000 * np.linalg.norm(x, axis=-1).mean(-1)  # noqa: E731
         for name, pj in (("j_err", qj), ("skeleton_j_err", sj)):

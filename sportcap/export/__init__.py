@@ -53,16 +53,17 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True, eq=False)
 class Bodies:
     """One frame's captured bodies, a row per track of the frame (K), venue frame, SMPL format
-    (the joints are FrameResult.skeletons); NaN rows for a track the network had no points of."""
+    (the body's joints are FrameResult.skeletons); NaN rows for a track the network had no points of."""
 
-    anchors: np.ndarray           # (K, 32, 3)
+    sparkle_joints: np.ndarray    # (K, 24, 3): the network's skeleton, which the body is solved from
+    anchors: np.ndarray           # (K, 32, 3): the network's anchors, which go with sparkle_joints
     global_orient: np.ndarray     # (K, 3) axis-angle
     body_pose: np.ndarray         # (K, 69)
     betas: np.ndarray             # (K, 10)
     transl: np.ndarray            # (K, 3): pelvis = rest pelvis(betas) + transl
     joint_confidence: np.ndarray  # (K, 24) in [0, 1]
 
-    SHAPES = {"anchors": (NUM_ANCHORS, 3), "global_orient": (3,), "body_pose": (3 * (NUM_JOINTS - 1),),
+    SHAPES = {"sparkle_joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), "global_orient": (3,), "body_pose": (3 * (NUM_JOINTS - 1),),
               "betas": (NUM_BETAS,), "transl": (3,), "joint_confidence": (NUM_JOINTS,)}
 
 
@@ -83,7 +84,7 @@ class FrameResult:
     size: np.ndarray           # (K, 3) length, width, height
     n_points: np.ndarray       # (K,) int
     confidence: np.ndarray     # (K,)
-    skeletons: np.ndarray | None = None   # (K, 24, 3) Sparkle joints per track (NaN rows: none), None without pose
+    skeletons: np.ndarray | None = None   # (K, 24, 3) the captured SMPL body's joints per track (NaN rows: none), None without pose
     bodies: Bodies | None = None          # the rest of the captured bodies, with skeletons
 
     def __post_init__(self):

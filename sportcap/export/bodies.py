@@ -2,9 +2,15 @@
 
 Arrays (K tracks in id order, T frames in time order, NaN where a track is absent):
 
-    track_ids (K,) int64, timestamps_ns (T,) int64, joints (K, T, 24, 3), anchors (K, T, 32, 3),
-    global_orient (K, T, 3), body_pose (K, T, 69), betas (K, 10), transl (K, T, 3),
-    joint_confidence (K, T, 24); float32, venue frame, metres, axis-angle radians.
+    track_ids (K,) int64, timestamps_ns (T,) int64, joints (K, T, 24, 3), sparkle_joints
+    (K, T, 24, 3), anchors (K, T, 32, 3), global_orient (K, T, 3), body_pose (K, T, 69), betas
+    (K, 10), transl (K, T, 3), joint_confidence (K, T, 24); float32, venue frame, metres,
+    axis-angle radians.
+
+`joints` are the SMPL body's (its pose, shape and transl posed through the body model, as it was
+emitted: the frame's betas, before the move to the final ones below); `sparkle_joints` and
+`anchors` are the network's Sparkle, which the body is solved from. Files written before
+sparkle_joints existed stored the network's skeleton as `joints` and are still read.
 
 `betas` is a track's last finite estimate (the capture keeps a running mean per track, so the
 last is the mean over the whole track). `transl` follows SMPL: pelvis = rest pelvis(betas) +
@@ -194,11 +200,11 @@ def read_bodies(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """bodies.npz's arrays, checked against the layout; a bad file raises BodiesFormatError naming it."""
     path = Path(path)
     data = read_npz(path, BodiesFormatError, "bodies file")
-    missing = [k for k in ("track_ids", "timestamps_ns", "betas", *_PER_FRAME) if k not in data]
+    missing = [k for k in ("track_ids", "timestamps_ns", "betas", *_PER_FRAME) if k not in data and k != "sparkle_joints"]
     if missing:
         raise BodiesFormatError(f"{path}: not a bodies file (missing {', '.join(missing)})")
     K, T = len(data["track_ids"]), len(data["timestamps_ns"])
     expected = {"track_ids": (K,), "timestamps_ns": (T,), "betas": (K, NUM_BETAS),
-                **{k: (K, T, *shape) for k, shape in _PER_FRAME.items()}}
+                **{k: (K, T, *shape) for k, shape in _PER_FRAME.items() if k in data}}
     check_shapes(data, expected, BodiesFormatError, path)
     return data

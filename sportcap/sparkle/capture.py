@@ -17,6 +17,9 @@ the log's end) are masked. Optionally the temporal step
 (sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths, between the
 network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton; and
 optionally the fit (sportcap.sparkle.fit) adjusts each window's solved bodies to the tracks' points.
+A frame's `skeletons` are the joints of its SMPL bodies (posed from the emitted pose, shape and
+transl, so they agree with the meshes: 88 against 110 mm J Err(L) for the network's own skeleton,
+README), and `bodies.sparkle_joints` the network's skeleton, which the anchors go with.
 
 Memory holds the window's frames and one running shape estimate per track id seen.
 """
@@ -31,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
-from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS
+from sportcap.body.lbs import blend_shapes, matrix_to_axis_angle, nearest_rotation, posed_joints
+from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
 from sportcap.sparkle import fit as point_fit
 from sportcap.sparkle import temporal
@@ -199,7 +202,7 @@ class Capture:
             R_fit, p_fit = point_fit.fit(self._fit_body, torch.from_numpy(R), torch.from_numpy(shape), pelvis,
                                          pts[..., :3], torch.from_numpy(mask), pts[..., 3:5] if pts.shape[-1] >= 5 else None, cfg.fit)
             R, rest = R_fit.numpy(), rest + (p_fit - pelvis).double().numpy()
-        return {"joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
+        return {"sparkle_joints": est.joints, "anchors": est.anchors, "R": R, "rest": rest, "joint_confidence": est.joint_confidence}
 
     def _shape(self, track: int) -> np.ndarray:
         """(NUM_BETAS,) the track's shape: the running mean of its windows' betas."""
@@ -209,21 +212,33 @@ class Capture:
     def _emit(self, result: FrameResult, sums: dict[int, dict[str, np.ndarray]]) -> FrameResult:
         """The frame with its tracks' bodies: the weighted means of their windows' (NaN for none)."""
         K = len(result.track_ids)
-        shapes = {"joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "anchors"}}
-        arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in shapes.items()}
+        arrays = {k: np.full((K, *s), np.nan, np.float32) for k, s in Bodies.SHAPES.items()}
+        joints = np.full((K, NUM_JOINTS, 3), np.nan, np.float32)
         rows = [(i, t, sums[t]) for i, t in enumerate(result.track_ids.tolist()) if t in sums]
         if rows:
-            R = torch.from_numpy(np.stack([acc["R"] for _, _, acc in rows]))  # weighted sums: scale does not move the nearest rotation
-            aa = matrix_to_axis_angle(nearest_rotation(R).reshape(-1, 3, 3)).numpy().reshape(len(rows), -1)
+            # weighted sums: scale does not move the nearest rotation
+            R = nearest_rotation(torch.from_numpy(np.stack([acc["R"] for _, _, acc in rows])))
+            aa = matrix_to_axis_angle(R.reshape(-1, 3, 3)).numpy().reshape(len(rows), -1)
             for (i, tid, acc), pose in zip(rows, aa):
                 betas = self._shape(tid)
                 w = acc["w"]
-                for name, value in (("joints", acc["joints"] / w), ("anchors", acc["anchors"] / w), ("global_orient", pose[:3]),
-                                    ("body_pose", pose[3:]), ("betas", betas), ("transl", acc["rest"] / w - self.pelvis_dirs @ betas),
+                for name, value in (("sparkle_joints", acc["sparkle_joints"] / w), ("anchors", acc["anchors"] / w),
+                                    ("global_orient", pose[:3]), ("body_pose", pose[3:]), ("betas", betas),
+                                    ("transl", acc["rest"] / w - self.pelvis_dirs @ betas),
                                     ("joint_confidence", acc["joint_confidence"] / w)):
                     arrays[name][i] = value
-        joints = arrays.pop("joints")
+            k = [i for i, _, _ in rows]
+            joints[k] = self._body_joints(R, arrays["betas"][k], arrays["transl"][k])
         return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))
+
+    def _body_joints(self, R: torch.Tensor, betas: np.ndarray, transl: np.ndarray) -> np.ndarray:
+        """The SMPL body's joints, venue frame: forward kinematics of the local rotations R
+        (n x 24 x 3 x 3, the root's global) on the rest joints of betas (n x 10), the pelvis at the
+        rest pelvis + transl (n x 3) -> n x 24 x 3."""
+        m = self.model
+        rest = m.j_template.double() + blend_shapes(torch.from_numpy(betas).double(), m.j_shapedirs.double())
+        posed = posed_joints(R[:, None].double(), rest, m.parents)[:, 0]  # about the pelvis
+        return (posed + rest[:, :1] + torch.from_numpy(transl).double()[:, None]).numpy()
 
 
 def _add(acc: dict[str, np.ndarray], est: dict[str, np.ndarray], k: int, t: int, w: float) -> None:
