@@ -168,40 +168,41 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
         simulate(SimConfig(players=players, duration_s=duration_s, seed=seed, motion_split="val"), session, progress=False)
     log = session / "session.mcap"
     cfg = PipelineConfig.load(config)
-    if baseline == "main-thread":
-        configs = {"read ahead": cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead),
-                   "main thread": dataclasses.replace(cfg, read_ahead=0)}
 
-        def run(name: str, out: Path) -> dict:
-            return process(log, out, configs[name], progress=False)
-    else:
-        allocators = {"kept memory": "keep", "system": "system"}
+    def in_process(c: PipelineConfig):
+        return lambda out: process(log, out, c, progress=False)
 
-        def run(name: str, out: Path) -> dict:
-            env = os.environ | {ENV: allocators[name], "OMP_NUM_THREADS": str(threads)}
+    def in_child(allocator: str):
+        def run(out: Path) -> dict:
+            env = os.environ | {ENV: allocator, "OMP_NUM_THREADS": str(threads)}
             cmd = [sys.executable, "-m", "sportcap.cli", "process", str(log), "--out", str(out), "--quiet"]
             r = subprocess.run(cmd + (["--config", config] if config else []), env=env, capture_output=True, text=True)
             if r.returncode != 0:
                 raise RuntimeError(f"bench pipeline: sportcap process failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}")
             return json.loads((out / "summary.json").read_text())
-    names = list(configs if baseline == "main-thread" else allocators)
+        return run
+
+    # the variant first, its baseline second: each returns the run's summary
+    variants = ({"read ahead": in_process(cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead)),
+                 "main thread": in_process(dataclasses.replace(cfg, read_ahead=0))}
+                if baseline == "main-thread" else {"kept memory": in_child("keep"), "system": in_child("system")})
     rows, outputs = [], []
     print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), baseline {baseline}, alternated {repeats} times")
     print(f"{'variant':>12s} {'run':>4s} {'frames/s':>9s}  ms a frame")
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
-            for name in names:
+            for name, run in variants.items():
                 out = Path(tmp) / name.replace(" ", "_")
-                s = run(name, out)
+                s = run(out)
                 outputs.append({f: (out / f).read_bytes() for f in ("tracks.csv", "bodies.npz") if (out / f).exists()})
                 rows.append({"variant": name, "run": i, "frames_per_s": s["frames_per_s"], "per_stage_ms": s["per_stage_ms"]})
                 stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
                 print(f"{name:>12s} {i:4d} {s['frames_per_s']:9.2f}  {stages}")
-    med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in names}
+    med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in variants}
     same = all(o == outputs[0] for o in outputs)  # every run of both variants
     # each run against the baseline run right after it: the machine's slow drifts cancel in a pair
     paired = float(np.median([a["frames_per_s"] / b["frames_per_s"] for a, b in zip(rows[::2], rows[1::2])]))
-    a, b = names
+    a, b = variants
     print(f"median frames/s: {a} {med[a]:.2f}, {b} {med[b]:.2f} (ratio {med[a] / med[b]:.3f}); "
           f"median of the paired ratios {paired:.3f}; outputs {'byte-identical' if same else 'DIFFER'}")
     return rows

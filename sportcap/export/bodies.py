@@ -40,6 +40,7 @@ from sportcap.export import AtomicFileWriter, Bodies, FrameResult
 _PER_FRAME = {"joints": (NUM_JOINTS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "betas"}}
 _RECORD = np.dtype([("frame", "<i8"), ("track", "<i8"), ("betas", "<f4", (NUM_BETAS,))]
                    + [(k, "<f4", shape) for k, shape in _PER_FRAME.items()])
+_OPTIONAL = {"sparkle_joints"}  # absent from files written before it existed
 _CHUNK_ROWS = 4096  # spool rows read at a time on assembly
 _BLOCK_BYTES = 32 << 20  # spool rows held at once on assembly (a block of tracks)
 _OPEN_FILES = 128  # bucket files open at once on assembly
@@ -200,7 +201,7 @@ def read_bodies(path: str | os.PathLike) -> dict[str, np.ndarray]:
     """bodies.npz's arrays, checked against the layout; a bad file raises BodiesFormatError naming it."""
     path = Path(path)
     data = read_npz(path, BodiesFormatError, "bodies file")
-    missing = [k for k in ("track_ids", "timestamps_ns", "betas", *_PER_FRAME) if k not in data and k != "sparkle_joints"]
+    missing = [k for k in ("track_ids", "timestamps_ns", "betas", *_PER_FRAME) if k not in data and k not in _OPTIONAL]
     if missing:
         raise BodiesFormatError(f"{path}: not a bodies file (missing {', '.join(missing)})")
     K, T = len(data["track_ids"]), len(data["timestamps_ns"])

@@ -34,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import blend_shapes, matrix_to_axis_angle, nearest_rotation, posed_joints
+from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
+from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
 from sportcap.sparkle import fit as point_fit
@@ -101,11 +102,12 @@ class Capture:
     """Streams FrameResults through the model: `push` each frame (with `track_points`: rows of x, y,
     z and, which a view-aligned model needs, the sensor's x, y), write what it returns; `flush` at
     the end returns the rest. Results come back in order, each with `skeletons` and `bodies` set
-    (NaN rows for tracks the network had no points of). `body`: the body model (BodyModel), which
-    only the fit needs."""
+    (NaN rows for tracks the network had no points of). `body`: the body model (BodyModel) the
+    skeletons are posed with (default: the built-in one), which the fit needs given."""
 
     def __init__(self, model: torch.nn.Module, config: CaptureConfig, body=None):
         self.model, self.config = model, config
+        self._body = body if body is not None else load_body_model()
         self._fit_body = None  # set when the fit runs
         if config.fit is not None and config.fit.iterations:
             if body is None:
@@ -228,17 +230,16 @@ class Capture:
                                     ("joint_confidence", acc["joint_confidence"] / w)):
                     arrays[name][i] = value
             k = [i for i, _, _ in rows]
-            joints[k] = self._body_joints(R, arrays["betas"][k], arrays["transl"][k])
+            joints[k] = self._body_joints(*(arrays[n][k] for n in ("global_orient", "body_pose", "betas", "transl")))
         return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))
 
-    def _body_joints(self, R: torch.Tensor, betas: np.ndarray, transl: np.ndarray) -> np.ndarray:
-        """The SMPL body's joints, venue frame: forward kinematics of the local rotations R
-        (n x 24 x 3 x 3, the root's global) on the rest joints of betas (n x 10), the pelvis at the
-        rest pelvis + transl (n x 3) -> n x 24 x 3."""
-        m = self.model
-        rest = m.j_template.double() + blend_shapes(torch.from_numpy(betas).double(), m.j_shapedirs.double())
-        posed = posed_joints(R[:, None].double(), rest, m.parents)[:, 0]  # about the pelvis
-        return (posed + rest[:, :1] + torch.from_numpy(transl).double()[:, None]).numpy()
+    def _body_joints(self, global_orient, body_pose, betas, transl) -> np.ndarray:
+        """The emitted bodies' joints, posed as a reader of bodies.npz would: n x 3, n x 69, n x 10
+        and n x 3 -> n x 24 x 3, the pelvis at the rest pelvis + transl."""
+        go, bp, b, t = (torch.from_numpy(x).double() for x in (global_orient, body_pose, betas, transl))
+        pelvis = self._body.rest_joints(b.to(self._body.j_template.dtype))[:, 0].double() + t
+        with torch.no_grad():
+            return self._body.posed_joints(go[:, None], bp[:, None], b, pelvis[:, None])[:, 0].numpy()
 
 
 def _add(acc: dict[str, np.ndarray], est: dict[str, np.ndarray], k: int, t: int, w: float) -> None:
