@@ -75,6 +75,9 @@ _POSE_SCHEMA = {
 }
 
 
+_OUTPUT_KEYS = ("rrd", "result_mcap", "meshes", "rrd_footer")
+
+
 @dataclass(frozen=True)
 class PipelineConfig:
     venue: str = "football"
@@ -84,6 +87,7 @@ class PipelineConfig:
     rrd: bool = True
     result_mcap: bool = True
     meshes: bool = False  # body meshes in session.rrd (about 160 kB a body a frame)
+    rrd_footer: bool = True  # session.rrd's chunk manifest, held in memory until the file closes
     read_ahead: int = 4  # frames read ahead in a thread (0: read in the main thread)
 
     @staticmethod
@@ -103,8 +107,8 @@ class PipelineConfig:
                 raise ValueError(f"{file}: unknown key {key!r} (known: {', '.join(sorted(known))})")
         outputs = doc.get("outputs") or {}
         for key, value in outputs.items():
-            if key not in ("rrd", "result_mcap", "meshes") or not isinstance(value, bool):
-                raise ValueError(f"{file}: outputs.{key}: expected rrd / result_mcap / meshes: true or false")
+            if key not in _OUTPUT_KEYS or not isinstance(value, bool):
+                raise ValueError(f"{file}: outputs.{key}: expected {' / '.join(_OUTPUT_KEYS)}: true or false")
         ingest = validate(doc.get("ingest") or {}, {"read_ahead": Optional(Number(0, 1000, integer=True))}, str(file), "ingest")
         return PipelineConfig(
             venue=str(doc.get("venue", "football")),
@@ -115,6 +119,7 @@ class PipelineConfig:
             rrd=outputs.get("rrd", True),
             result_mcap=outputs.get("result_mcap", True),
             meshes=outputs.get("meshes", False),
+            rrd_footer=outputs.get("rrd_footer", True),
         )
 
 
@@ -188,7 +193,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         writers.append(BodiesWriter(out / OUTPUTS["bodies"], pelvis_dirs=capture.pelvis_dirs))
     if config.rrd:
         outline = np.vstack([venue.activity_zone, venue.activity_zone[:1]])
-        writers.append(RerunWriter(out / OUTPUTS["rrd"], static_points=None, venue_outline=outline, body_model=body_model if config.meshes else None))
+        writers.append(RerunWriter(out / OUTPUTS["rrd"], static_points=None, venue_outline=outline, body_model=body_model if config.meshes else None, write_footer=config.rrd_footer))
     if config.result_mcap:
         writers.append(FoxgloveWriter(out / OUTPUTS["mcap"], {k: (p.translation, p.rotation) for k, p in poses.items()}))
     t = Timings()

@@ -150,6 +150,28 @@ def test_rrd_reads_back(frames, outputs):
         assert done.returncode == 0, done.stderr
 
 
+def _rows(path):
+    """(entity, static) -> rows, read front to back (as a file without a footer must be)."""
+    rows: dict[tuple[str, bool], int] = {}
+    for chunk in rr.chunk.RrdReader(path).stream():
+        rows[(chunk.entity_path, chunk.is_static)] = rows.get((chunk.entity_path, chunk.is_static), 0) + chunk.num_rows
+    return rows
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # rerun's note that it reads such a file front to back
+def test_rrd_without_footer_holds_the_same_rows(frames, outputs, tmp_path):
+    # The footer's manifest is the rerun writer's only memory that grows with the log, so a long
+    # batch run may leave it out (outputs.rrd_footer: false); the data must not change.
+    from rerun_bindings import check_for_rrd_footer
+
+    background = np.random.default_rng(1).uniform([0, 0, 0], [105, 68, 0.1], (5000, 3))
+    with RerunWriter(tmp_path / "s.rrd", background, OUTLINE, write_footer=False) as w:
+        for r in frames:
+            w.write(r)
+    assert check_for_rrd_footer(str(outputs / "session.rrd")) and not check_for_rrd_footer(str(tmp_path / "s.rrd"))
+    assert _rows(tmp_path / "s.rrd") == _rows(outputs / "session.rrd")
+
+
 def test_mcap_reads_back(frames, outputs):
     with open(outputs / "result.mcap", "rb") as f:
         reader = make_reader(f, validate_crcs=True)

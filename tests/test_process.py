@@ -169,6 +169,20 @@ def test_pose_fit_is_a_validated_config_section(tmp_path):
     assert str(e.value).startswith(f"{cfg}: pose.fit: unknown key 'iteration'") and "iterations" in str(e.value)
 
 
+def test_outputs_section_is_validated(tmp_path):
+    from sportcap.process import PipelineConfig
+
+    cfg = tmp_path / "p.yaml"
+    assert PipelineConfig.load(None).rrd_footer  # random access in rerun's readers by default
+    cfg.write_text("outputs:\n  rrd_footer: false\n")
+    assert not PipelineConfig.load(cfg).rrd_footer and PipelineConfig.load(cfg).rrd
+    for bad in ("rrd_footer: 0", "footer: false"):
+        cfg.write_text(f"outputs:\n  {bad}\n")
+        with pytest.raises(ValueError) as e:
+            PipelineConfig.load(cfg)
+        assert str(e.value).startswith(f"{cfg}: outputs.{bad.split(':')[0]}: expected rrd / result_mcap / meshes / rrd_footer")
+
+
 def _sweep(sensor, stamp, n=50, nan=0):
     pts = np.random.default_rng(stamp).normal(0, 1, (n, 3)).astype(np.float32) + np.float32(10)
     pts[:nan] = np.nan

@@ -14,6 +14,12 @@ outputs:
   rrd: true          # session.rrd for rerun
   result_mcap: true  # result.mcap for Foxglove
   meshes: false      # body meshes in session.rrd: about 160 kB a body a frame (10 s of 22 players: 350 MB)
+  # session.rrd ends with rerun's footer (a manifest of every chunk, for random access; rerun's
+  # RrdReader.store() needs it). The writer holds the manifest in memory until the file closes:
+  # about 2.3 kB a frame with 22 players, 125 MB over a 90-minute match (README, Memory with log
+  # length). false leaves it out (rerun then reads the file front to back, as its legacy format);
+  # `rerun rrd optimize session.rrd -o OUT.rrd` adds it afterwards (it loads the whole recording).
+  rrd_footer: true
 pose:
   # Sparkle on every confirmed track's points; writes bodies.npz and skeletons in both viewers.
   # checkpoint: path/to/sparkle.pt   # default sportcap/sparkle/assets/sparkle_cpu.pt

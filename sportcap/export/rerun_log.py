@@ -41,11 +41,14 @@ _TRAIL_Z = 0.02  # just above the ground grid
 _KEYPOINT_IDS = np.arange(NUM_JOINTS, dtype=np.uint16)
 _SKELETON_CLASS = 0
 
-# A file sink keeps every chunk's metadata (about 2 kB) in memory for the footer, and each chunk
-# costs about as much again in the file. The default batcher (a 0.2 s tick) makes a chunk per
-# entity every few frames at pipeline rates, about 1 GB of each over a match, and its larger
-# size-based batches still let the resident memory climb; flushing every 100 frames ourselves
-# (one chunk per entity per flush) kept it flat, whatever the frame rate.
+# A file sink with a footer keeps every chunk's entry of the footer's manifest in memory until the
+# file closes (a player's skeleton chunk about 10 kB), and each chunk costs space in the file too.
+# The default batcher (a 0.2 s tick) makes a chunk per entity every few frames at pipeline rates,
+# about 1 GB of each over a match; flushing every 100 frames ourselves makes one chunk per entity
+# per flush, which leaves the footer's entries as what this writer's memory grows by (about 2.3 kB
+# a frame with 22 players; nothing with write_footer=False). Flushing less often trades fewer
+# entries for larger batches held in memory (300 frames: less than half the growth, 30 MB more
+# to start with), so it was left at 100.
 _FLUSH_EVERY_FRAMES = 100
 
 
@@ -75,6 +78,11 @@ class RerunWriter(AtomicFileWriter):
     body_model: a sportcap BodyModel to draw each frame's `bodies` as meshes with (None: no meshes).
     max_moving_points: per-frame cap; more moving points are thinned by a regular stride (None:
         keep all). trail_s: trail length in seconds. recording_id: default a random UUID.
+    write_footer: end the file with rerun's footer, the manifest of every chunk, which readers
+        use for random access (`RrdReader.store()` needs it; without it rerun reads the file as
+        its legacy format, front to back). The sink keeps the manifest in memory until the file
+        closes, which is what this writer's memory grows by; False keeps it flat, and
+        `rerun rrd optimize FILE -o OUT` writes a copy with a footer later.
 
         with RerunWriter("out/session.rrd", background, outline) as w:
             for result in results:
@@ -92,6 +100,7 @@ class RerunWriter(AtomicFileWriter):
         max_moving_points: int | None = 2000,
         trail_s: float = 2.0,
         body_model=None,
+        write_footer: bool = True,
     ):
         if max_moving_points is not None and max_moving_points < 1:
             raise ValueError(f"max_moving_points must be positive or None, not {max_moving_points}")
@@ -110,7 +119,7 @@ class RerunWriter(AtomicFileWriter):
         # Wall-clock log_time would only add a meaningless timeline to the file.
         self._rec.set_log_time_enabled(False)
         try:
-            self._rec.save(self._tmp, default_blueprint=default_blueprint())
+            self._rec.save(self._tmp, default_blueprint=default_blueprint(), write_footer=write_footer)
             self._log_static(venue_outline)
             if static_points is not None:
                 self.write_static(static_points)
