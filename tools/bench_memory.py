@@ -22,6 +22,7 @@ import argparse
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,14 +74,17 @@ def run_process(log: Path, out: Path, pose: bool, checkpoint: Path | None = None
     args = ["process", str(log), "--out", str(out), "--quiet"] + ([] if pose else ["--no-pose"])
     args += ["--checkpoint", str(checkpoint)] if pose and checkpoint else []
     args += ["--config", config] if config else []
-    child = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     samples = []
-    while child.poll() is None:
-        mb = _rss_mb(child.pid)
-        if mb is not None:
-            samples.append((time.perf_counter() - t, mb))
-        time.sleep(1.0)
-    stdout, stderr = child.communicate()
+    # files, not pipes: nothing reads a pipe while the child runs, and a full one would stall it
+    with tempfile.TemporaryFile("w+") as out_f, tempfile.TemporaryFile("w+") as err_f:
+        child = subprocess.Popen([sys.executable, "-c", code, *args], stdout=out_f, stderr=err_f, text=True)
+        while child.poll() is None:
+            mb = _rss_mb(child.pid)
+            if mb is not None:
+                samples.append((time.perf_counter() - t, mb))
+            time.sleep(1.0)
+        out_f.seek(0), err_f.seek(0)
+        stdout, stderr = out_f.read(), err_f.read()
     if child.returncode != 0:
         raise SystemExit(f"process failed on {log}: {stderr.strip().splitlines()[-1:]}")
     peak_kb = int(next(line.split()[1] for line in stdout.splitlines() if line.startswith("PEAK")))
