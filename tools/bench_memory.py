@@ -6,23 +6,30 @@
 The long log is the session's sweeps played `repeat` times back to back (stamps shifted by the
 session's length; every `thin`-th point kept, for disk space), written with the project's own
 writer. Both logs are processed in a fresh process each; printed: the peak resident memory of
-each run with their ratio, and for the long run its resident memory sampled once a second from
-/proc, at each tenth of the run, with its growth over the second half in kB a frame (frames
-counted by the run's time, at its mean rate; see growth_kb_per_frame).
+each run with their ratio, and for the long run its resident memory and the memory glibc's
+malloc has in use (`mallinfo2`; not on other C libraries), sampled once a second inside the run,
+at each tenth of the run, with their growth over the second half in kB a frame (frames counted by
+the run's time, at its mean rate; see growth_kb_per_frame).
 
 The peak ratio overstates the growth: where the log starts again every player vanishes and a new
 one appears at once, so the network windows there hold about twice the usual number of tracks,
-and the memory freed after that peak is kept for reuse (sportcap/allocator.py). The second
-half's growth is what grows with log length.
+and the memory freed after that peak is kept for reuse (sportcap/allocator.py). The resident
+memory then steps up at each new peak of the heap while the memory in use does not; what grows
+with log length is the second half's growth, and in use, what the project's own code and the
+libraries on glibc's malloc hold (rerun's bindings bring their own allocator, which only the
+resident memory sees).
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
+import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,54 +60,75 @@ def loop_log(src: Path, dst: Path, repeat: int, thin: int) -> int:
 class Run:
     peak_mb: float
     seconds: float
-    samples: list[tuple[float, float]]  # (seconds since start, RSS MB)
+    samples: np.ndarray  # S x 3: seconds since the start, RSS MB, glibc's in-use MB (NaN: not glibc)
 
 
-def _rss_mb(pid: int) -> float | None:
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks",
+                                                "uordblks", "fordblks", "keepcost")]
+
+
+def _child(samples_path: str, argv: list[str]) -> int:
+    """In the child: `sportcap process argv` with a thread writing a sample a second to
+    samples_path, then the peak RSS (kB) on stdout."""
+    import resource
+
+    from sportcap.cli import main as cli_main
+
     try:
-        with open(f"/proc/{pid}/status") as f:
-            return next(int(line.split()[1]) / 1024 for line in f if line.startswith("VmRSS:"))
-    except (OSError, StopIteration):  # the child has exited
-        return None
+        mallinfo2 = ctypes.CDLL("libc.so.6").mallinfo2
+        mallinfo2.restype = _MallInfo2
+    except (OSError, AttributeError):  # not glibc, or older than 2.33
+        mallinfo2 = None
+    page = os.sysconf("SC_PAGE_SIZE")
+    t0 = time.perf_counter()
+
+    def sample(f) -> None:
+        while True:
+            with open("/proc/self/statm") as statm:
+                rss = int(statm.read().split()[1]) * page / 2**20
+            in_use = mallinfo2().uordblks / 2**20 if mallinfo2 else float("nan")
+            f.write(f"{time.perf_counter() - t0:.2f} {rss:.2f} {in_use:.2f}\n")
+            f.flush()
+            time.sleep(1.0)
+
+    with open(samples_path, "w") as f:
+        threading.Thread(target=sample, args=(f,), daemon=True).start()
+        rc = cli_main(argv)
+    print("PEAK", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    return rc
 
 
 def run_process(log: Path, out: Path, pose: bool, checkpoint: Path | None = None, config: str | None = None) -> Run:
-    """One `sportcap process` run in a child process: its peak RSS, seconds and RSS samples."""
+    """One `sportcap process` run in a child process: its peak RSS, seconds and samples."""
     t = time.perf_counter()
-    code = (
-        "import resource, sys; from sportcap.cli import main; rc = main(sys.argv[1:]); "
-        "print('PEAK', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)"
-    )
     args = ["process", str(log), "--out", str(out), "--quiet"] + ([] if pose else ["--no-pose"])
     args += ["--checkpoint", str(checkpoint)] if pose and checkpoint else []
     args += ["--config", config] if config else []
-    samples = []
     # files, not pipes: nothing reads a pipe while the child runs, and a full one would stall it
-    with tempfile.TemporaryFile("w+") as out_f, tempfile.TemporaryFile("w+") as err_f:
-        child = subprocess.Popen([sys.executable, "-c", code, *args], stdout=out_f, stderr=err_f, text=True)
-        while child.poll() is None:
-            mb = _rss_mb(child.pid)
-            if mb is not None:
-                samples.append((time.perf_counter() - t, mb))
-            time.sleep(1.0)
-        out_f.seek(0), err_f.seek(0)
-        stdout, stderr = out_f.read(), err_f.read()
-    if child.returncode != 0:
+    with tempfile.TemporaryDirectory() as tmp:
+        with open(f"{tmp}/out", "w+") as out_f, open(f"{tmp}/err", "w+") as err_f:
+            rc = subprocess.run([sys.executable, __file__, "--child", f"{tmp}/samples", *args], stdout=out_f, stderr=err_f).returncode
+            out_f.seek(0), err_f.seek(0)
+            stdout, stderr = out_f.read(), err_f.read()
+        samples = np.loadtxt(f"{tmp}/samples", ndmin=2) if os.path.getsize(f"{tmp}/samples") else np.zeros((0, 3))
+    if rc != 0:
         raise SystemExit(f"process failed on {log}: {stderr.strip().splitlines()[-1:]}")
     peak_kb = int(next(line.split()[1] for line in stdout.splitlines() if line.startswith("PEAK")))
     return Run(peak_kb / 1024, time.perf_counter() - t, samples)
 
 
-def growth_kb_per_frame(run: Run, frames: int) -> float:
-    """RSS growth over the run's second half in kB a frame: the median RSS of the samples at 85-95 %
-    of the run less that at 45-55 %, over the frames between (the last 5 % is left out, as it
-    holds the writers' closing, bodies.npz's assembly among them)."""
-    t, mb = np.array(run.samples).T
+def growth_kb_per_frame(t: np.ndarray, mb: np.ndarray, frames: int) -> float:
+    """Growth of a series (S,) of MB sampled at t (S,) seconds over the run's second half, in kB a
+    frame: the median of the samples at 85-95 % of the run less that at 45-55 %, over the frames
+    between (the last 5 % is left out, as it holds the writers' closing, bodies.npz's assembly)."""
     at = lambda lo, hi: np.median(mb[(t >= lo * t[-1]) & (t <= hi * t[-1])])  # noqa: E731
     return (at(0.85, 0.95) - at(0.45, 0.55)) * 1024 / (0.4 * frames)
 
 
 def main() -> int:
+    if sys.argv[1:2] == ["--child"]:
+        return _child(sys.argv[2], sys.argv[3:])
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("session", type=Path, help="folder written by sportcap simulate")
     ap.add_argument("--repeat", type=int, default=10, help="how many times longer the long log is (default 10)")
@@ -122,12 +150,15 @@ def main() -> int:
     print(f"{'short':6s} {n1:7d} {a.peak_mb:12.0f} {a.seconds:8.0f}")
     print(f"{'long':6s} {n2:7d} {b.peak_mb:12.0f} {b.seconds:8.0f}")
     print(f"long / short peak memory: {b.peak_mb / a.peak_mb:.3f} ({args.repeat}x the sweeps)")
-    if len(b.samples) >= 10:
-        tenths = [next(mb for t, mb in b.samples if t >= b.samples[-1][0] * k / 10) for k in range(1, 11)]
-        print("long run's RSS MB at each tenth: " + " ".join(f"{mb:.0f}" for mb in tenths))
+    if len(b.samples) >= 20:
+        t = b.samples[:, 0]
+        tenths = [int(np.searchsorted(t, t[-1] * k / 10)) for k in range(1, 11)]
         # a frame holds a sweep of each sensor: the run's own summary counts them
         frames = json.loads((args.work / "long_out" / "summary.json").read_text())["frames"]
-        print(f"growth over the second half: {growth_kb_per_frame(b, frames):.2f} kB a frame ({frames} frames)")
+        for column, name in ((1, "resident"), (2, "in use (glibc)")):
+            mb = b.samples[:, column]
+            print(f"long run, {name} MB at each tenth: " + " ".join(f"{mb[min(i, len(mb) - 1)]:.0f}" for i in tenths)
+                  + f"; growth over the second half {growth_kb_per_frame(t, mb, frames):.2f} kB a frame ({frames} frames)")
     return 0
 
 
