@@ -8,8 +8,8 @@ session's length; every `thin`-th point kept, for disk space), written with the 
 writer. Both logs are processed in a fresh process each; printed: the peak resident memory of
 each run with their ratio, and for the long run its resident memory and the memory glibc's
 malloc has in use (`mallinfo2`; not on other C libraries), sampled once a second inside the run,
-at each tenth of the run, with their growth over the second half in kB a frame (frames counted by
-the run's time, at its mean rate; see growth_kb_per_frame).
+the least of them in each tenth of the run, with their growth over the second half in kB a frame
+(frames counted by the run's time, at its mean rate; see growth_kb_per_frame).
 
 The peak ratio overstates the growth: where the log starts again every player vanishes and a new
 one appears at once, so the network windows there hold about twice the usual number of tracks,
@@ -120,10 +120,16 @@ def run_process(log: Path, out: Path, pose: bool, checkpoint: Path | None = None
 
 def growth_kb_per_frame(t: np.ndarray, mb: np.ndarray, frames: int) -> float:
     """Growth of a series (S,) of MB sampled at t (S,) seconds over the run's second half, in kB a
-    frame: the median of the samples at 85-95 % of the run less that at 45-55 %, over the frames
-    between (the last 5 % is left out, as it holds the writers' closing, bodies.npz's assembly)."""
-    at = lambda lo, hi: np.median(mb[(t >= lo * t[-1]) & (t <= hi * t[-1])])  # noqa: E731
-    return (at(0.85, 0.95) - at(0.45, 0.55)) * 1024 / (0.4 * frames)
+    frame: the least of the samples at 85-95 % of the run less the least at 45-55 %, over the
+    frames between. The least, because a sample may land while a network batch's activations are
+    held (tens of MB in use for a moment); the last 5 % is left out, as it holds the writers'
+    closing, bodies.npz's assembly among them."""
+    return (floor(t, mb, 0.85, 0.95) - floor(t, mb, 0.45, 0.55)) * 1024 / (0.4 * frames)
+
+
+def floor(t: np.ndarray, mb: np.ndarray, lo: float, hi: float) -> float:
+    """The least of the samples between fractions lo and hi of the run."""
+    return float(mb[(t >= lo * t[-1]) & (t <= hi * t[-1])].min())
 
 
 def main() -> int:
@@ -152,12 +158,11 @@ def main() -> int:
     print(f"long / short peak memory: {b.peak_mb / a.peak_mb:.3f} ({args.repeat}x the sweeps)")
     if len(b.samples) >= 20:
         t = b.samples[:, 0]
-        tenths = [int(np.searchsorted(t, t[-1] * k / 10)) for k in range(1, 11)]
         # a frame holds a sweep of each sensor: the run's own summary counts them
         frames = json.loads((args.work / "long_out" / "summary.json").read_text())["frames"]
         for column, name in ((1, "resident"), (2, "in use (glibc)")):
             mb = b.samples[:, column]
-            print(f"long run, {name} MB at each tenth: " + " ".join(f"{mb[min(i, len(mb) - 1)]:.0f}" for i in tenths)
+            print(f"long run, {name} MB, the least in each tenth: " + " ".join(f"{floor(t, mb, k / 10, (k + 1) / 10):.0f}" for k in range(10))
                   + f"; growth over the second half {growth_kb_per_frame(t, mb, frames):.2f} kB a frame ({frames} frames)")
     return 0
 
