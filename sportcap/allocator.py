@@ -34,10 +34,33 @@ def keep_freed_memory() -> bool:
         raise ValueError(f"{ENV}={choice!r}: expected 'keep' (the default) or 'system'")
     if choice == "system":
         return False
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
-        mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
-    except (OSError, AttributeError):
+    mallopt = _libc_function("mallopt", [ctypes.c_int, ctypes.c_int], ctypes.c_int)
+    if mallopt is None:
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
+
+
+class _MallInfo2(ctypes.Structure):  # glibc's malloc.h
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks",
+                                                "uordblks", "fordblks", "keepcost")]
+
+
+def in_use_bytes() -> int | None:
+    """Bytes that glibc's malloc has handed out and not had back (heap chunks and mmapped blocks,
+    all arenas); None on another C library or glibc before 2.33. What the resident memory holds
+    beyond this is freed memory kept for reuse, code, or other allocators' (rerun's mimalloc)."""
+    mallinfo2 = _libc_function("mallinfo2", [], _MallInfo2)
+    if mallinfo2 is None:
+        return None
+    m = mallinfo2()
+    return m.uordblks + m.hblkhd
+
+
+def _libc_function(name: str, argtypes: list, restype):
+    """The C library's function `name`, typed; None where the library or the function is missing."""
+    try:
+        f = getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
+    except (OSError, AttributeError):
+        return None
+    f.argtypes, f.restype = argtypes, restype
+    return f

@@ -116,10 +116,7 @@ class PipelineConfig:
             detector=DetectorConfig.from_dict(doc.get("detector") or {}, str(file)),
             tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, str(file)),
             pose=_pose_config(validate(doc.get("pose") or {}, _POSE_SCHEMA, str(file), "pose")),
-            rrd=outputs.get("rrd", True),
-            result_mcap=outputs.get("result_mcap", True),
-            meshes=outputs.get("meshes", False),
-            rrd_footer=outputs.get("rrd_footer", True),
+            **outputs,  # checked above: each key is a field of the same name
         )
 
 

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from sportcap.allocator import ENV, keep_freed_memory
+from sportcap.allocator import ENV, in_use_bytes, keep_freed_memory
 
 GLIBC = platform.system() == "Linux" and platform.libc_ver()[0] == "glibc"
 
@@ -44,6 +44,19 @@ def test_kept_memory_is_reused_instead_of_faulted_in_again():
     if steady_system < 50_000:
         pytest.skip(f"this C library already reuses the memory ({steady_system} page faults in 4 runs)")
     assert steady_kept < steady_system / 4, (kept, system)
+
+
+@pytest.mark.skipif(not GLIBC, reason="mallinfo2 is glibc's")
+def test_in_use_counts_what_is_allocated_until_it_is_freed():
+    import numpy as np
+
+    before = in_use_bytes()
+    if before is None:
+        pytest.skip("glibc before 2.33 has no mallinfo2")
+    a = np.ones(8 << 20)  # 64 MiB, mmapped or from the heap, whichever the thresholds say
+    held = in_use_bytes()
+    del a
+    assert held - before >= 64 << 20 and in_use_bytes() < held - (60 << 20)
 
 
 def test_system_leaves_the_allocator_alone(monkeypatch):

@@ -23,7 +23,6 @@ resident memory sees).
 from __future__ import annotations
 
 import argparse
-import ctypes
 import json
 import os
 import subprocess
@@ -63,38 +62,35 @@ class Run:
     samples: np.ndarray  # S x 3: seconds since the start, RSS MB, glibc's in-use MB (NaN: not glibc)
 
 
-class _MallInfo2(ctypes.Structure):
-    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks",
-                                                "uordblks", "fordblks", "keepcost")]
-
-
 def _child(samples_path: str, argv: list[str]) -> int:
     """In the child: `sportcap process argv` with a thread writing a sample a second to
     samples_path, then the peak RSS (kB) on stdout."""
     import resource
 
+    from sportcap.allocator import in_use_bytes
     from sportcap.cli import main as cli_main
 
-    try:
-        mallinfo2 = ctypes.CDLL("libc.so.6").mallinfo2
-        mallinfo2.restype = _MallInfo2
-    except (OSError, AttributeError):  # not glibc, or older than 2.33
-        mallinfo2 = None
     page = os.sysconf("SC_PAGE_SIZE")
     t0 = time.perf_counter()
+    done = threading.Event()
 
     def sample(f) -> None:
-        while True:
+        while not done.is_set():
             with open("/proc/self/statm") as statm:
                 rss = int(statm.read().split()[1]) * page / 2**20
-            in_use = mallinfo2().uordblks / 2**20 if mallinfo2 else float("nan")
-            f.write(f"{time.perf_counter() - t0:.2f} {rss:.2f} {in_use:.2f}\n")
+            in_use = in_use_bytes()
+            f.write(f"{time.perf_counter() - t0:.2f} {rss:.2f} {in_use / 2**20 if in_use is not None else float('nan'):.2f}\n")
             f.flush()
-            time.sleep(1.0)
+            done.wait(1.0)
 
     with open(samples_path, "w") as f:
-        threading.Thread(target=sample, args=(f,), daemon=True).start()
-        rc = cli_main(argv)
+        sampler = threading.Thread(target=sample, args=(f,), daemon=True)
+        sampler.start()
+        try:
+            rc = cli_main(argv)
+        finally:
+            done.set()
+            sampler.join()  # before the file closes under it
     print("PEAK", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
     return rc
 
