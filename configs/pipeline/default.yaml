@@ -16,8 +16,8 @@ outputs:
   meshes: false      # body meshes in session.rrd: about 160 kB a body a frame (10 s of 22 players: 350 MB)
   # session.rrd ends with rerun's footer (a manifest of every chunk, for random access; rerun's
   # RrdReader.store() needs it). The writer holds the manifest in memory until the file closes:
-  # about 2.3 kB a frame with 22 players, 125 MB over a 90-minute match (README, Memory with log
-  # length). false leaves it out (rerun then reads the file front to back, as its legacy format);
+  # up to about 2 kB a frame with 22 players, up to about 125 MB over a 90-minute match (README,
+  # Memory with log length; tools/bench_rrd_memory.py). false leaves it out (rerun then reads the file front to back, as its legacy format);
   # `rerun rrd optimize session.rrd -o OUT.rrd` adds it afterwards (it loads the whole recording).
   rrd_footer: true
 pose:

@@ -42,11 +42,11 @@ _KEYPOINT_IDS = np.arange(NUM_JOINTS, dtype=np.uint16)
 _SKELETON_CLASS = 0
 
 # A file sink with a footer keeps every chunk's entry of the footer's manifest in memory until the
-# file closes (a player's skeleton chunk about 10 kB), and each chunk costs space in the file too.
+# file closes (up to about 10 kB for a player's skeleton chunk), and each chunk costs file space.
 # The default batcher (a 0.2 s tick) makes a chunk per entity every few frames at pipeline rates,
 # about 1 GB of each over a match; flushing every 100 frames ourselves makes one chunk per entity
-# per flush, which leaves the footer's entries as what this writer's memory grows by (about 2.3 kB
-# a frame with 22 players; nothing with write_footer=False). Flushing less often trades fewer
+# per flush, which leaves the footer's entries as what this writer's memory grows by (up to about
+# 2 kB a frame with 22 players, tools/bench_rrd_memory.py; nothing with write_footer=False). Flushing less often trades fewer
 # entries for larger batches held in memory (300 frames: less than half the growth, 30 MB more
 # to start with), so it was left at 100.
 _FLUSH_EVERY_FRAMES = 100
