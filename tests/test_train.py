@@ -362,9 +362,30 @@ def test_a_resumed_fine_tune_keeps_its_parent_in_the_meta(tmp_path):
     data_dir = tmp_path / "p" / "data"
     train(_config(tmp_path, steps=2), tmp_path / "f", data_dir=data_dir, progress=False, init=parent, restart_schedule=True)
     _, meta = checkpoint.load(train(_config(tmp_path, steps=3), tmp_path / "f", data_dir=data_dir, progress=False))
-    assert meta["steps"] == 3
+    assert meta["steps"] == 3 and meta["total_steps"] == 5  # the parent's 2, then 3 on a fresh schedule
     assert meta["init"] == {"checkpoint": str(parent), "steps": 2, "commit": checkpoint.load(parent)[1]["commit"],
-                            "restart_schedule": True}
+                            "restart_schedule": True, "total_steps": 2}
+
+
+def test_the_meta_counts_the_weights_steps_over_all_runs(tmp_path):
+    # Regression: a fine-tune's meta said only its own steps, so the shipped checkpoint's 49,000
+    # were nowhere in it.
+    parent = train(_config(tmp_path, steps=2), tmp_path / "p", progress=False)
+    assert checkpoint.load(parent)[1]["total_steps"] == 2
+    data_dir = tmp_path / "p" / "data"
+    carried = train(_config(tmp_path, steps=3), tmp_path / "c", data_dir=data_dir, progress=False, init=parent)
+    _, meta = checkpoint.load(carried)
+    assert meta["steps"] == 3 and meta["total_steps"] == 3  # carried on: steps 3 includes the parent's 2
+    restarted = train(_config(tmp_path, steps=2), tmp_path / "r", data_dir=data_dir, progress=False, init=carried,
+                      restart_schedule=True)
+    assert checkpoint.load(restarted)[1]["total_steps"] == 5
+    obj = checkpoint.read(carried)  # a fine-tune saved before the count was kept: its parents are unknown
+    del obj["meta"]["total_steps"]
+    old = tmp_path / "old.pt"
+    torch.save(obj, old)
+    unknown = train(_config(tmp_path, steps=2), tmp_path / "u", data_dir=data_dir, progress=False, init=old,
+                    restart_schedule=True)
+    assert checkpoint.load(unknown)[1]["total_steps"] is None
 
 
 def test_weights_saved_with_other_model_settings_are_refused_naming_the_setting(tmp_path):

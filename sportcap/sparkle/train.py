@@ -154,6 +154,24 @@ def _git_commit() -> str:
         return "unknown"
 
 
+def _total_steps(meta: dict) -> int | None:
+    """The steps a checkpoint's weights have had over all their runs; None where a checkpoint from
+    before this was recorded was itself fine-tuned (its parents' steps are not in its meta)."""
+    if meta.get("total_steps") is not None:
+        return int(meta["total_steps"])
+    return int(meta.get("steps", 0)) if meta.get("init") is None else None
+
+
+def _lineage_steps(step: int, started_from: dict | None) -> int | None:
+    """This run's weights' steps over all runs: a restarted schedule counts from 0 on top of the
+    parent's, a carried-on one from the parent's step count."""
+    if started_from is None:
+        return step
+    if started_from.get("total_steps") is None:
+        return None
+    return started_from["total_steps"] + step - (0 if started_from["restart_schedule"] else started_from["steps"])
+
+
 def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike | None = None, resume: bool = True,
           device: str | None = None, progress: bool = True, init: str | os.PathLike | None = None,
           restart_schedule: bool = False) -> Path:
@@ -195,7 +213,8 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
             print(f"note: {display_path(init)} was trained with another body asset; fine-tuning onto this one "
                   f"(kept this asset's {', '.join(adopted)})", flush=True)
         started_from = {"checkpoint": display_path(init), "steps": int(obj["meta"].get("steps", 0)),
-                        "commit": obj["meta"].get("commit", ""), "restart_schedule": restart_schedule}
+                        "commit": obj["meta"].get("commit", ""), "restart_schedule": restart_schedule,
+                        "total_steps": _total_steps(obj["meta"])}
         if not restart_schedule:
             step, history = started_from["steps"], list(obj["meta"].get("history", []))
             if step >= t["steps"]:
@@ -244,6 +263,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         "data_version": data.DATA_VERSION, "data": cfg.data, "train": t, "val": final, "history": history,
         "device": device, "torch": str(torch.__version__), "commit": commit, "body_model": body_data.meta.get("source", ""),
         "train_seconds_this_run": round(time.monotonic() - t0, 1), "init": started_from,
+        "total_steps": _lineage_steps(step, started_from),
     }
     path = checkpoint.write(out / "model.pt", model.cpu(), meta)
     with atomic_path(out / "val.json") as tmp:
