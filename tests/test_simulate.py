@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from sportcap.sim.play import simulate_play
+from sportcap.sim.play import MIN_SEPARATION_M, _keep_apart, simulate_play
 from sportcap.sim.session import SimConfig, simulate
 
 SMALL = dict(players=5, duration_s=1.5, seed=3)
@@ -138,6 +138,17 @@ def test_play_moves_like_people():
             d[np.arange(n), np.arange(n)] = np.inf
             assert np.mean(d.min(1) < 0.7) > 0.15  # players in contact
         assert (np.abs(tr.position[..., 0]) <= field[0] / 2 + 1.5).all()
+        gap = np.linalg.norm(tr.position[:, None] - tr.position[None], axis=-1)[np.triu_indices(n, 1)]
+        assert gap.min() > MIN_SEPARATION_M - 0.01, scenario  # regression: corner seed 101 had a pair 0.02 m apart
+
+
+def test_players_in_contact_are_pushed_apart_not_through_each_other():
+    pos = np.array([[0.0, 0.0], [0.1, 0.0], [5.0, 5.0], [5.0, 5.0]])
+    out = _keep_apart(pos, 0.35)
+    np.testing.assert_allclose(out[:2], [[-0.125, 0.0], [0.225, 0.0]], atol=1e-12)  # half each, along their line
+    assert np.linalg.norm(out[2] - out[3]) == pytest.approx(0.35) and out[2:].mean(0) == pytest.approx([5.0, 5.0])
+    far = np.array([[0.0, 0.0], [1.0, 0.0]])
+    np.testing.assert_array_equal(_keep_apart(far, 0.35), far)
 
 
 @pytest.mark.parametrize(

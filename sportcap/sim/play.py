@@ -19,6 +19,9 @@ import numpy as np
 
 SCENARIOS = ("open", "corner", "basketball")
 TEAM_REFEREE = 2
+# The closest two players' ground positions (their pelvises) come: two torsos about 0.22 m deep
+# and 0.35 m wide in contact, front to back or at an angle.
+MIN_SEPARATION_M = 0.35
 
 
 @dataclass(frozen=True)
@@ -104,7 +107,8 @@ def simulate_play(scenario: str, n_players: int, duration_s: float, field: tuple
         desired[stop_until > t] = 0.0
         desired += _separation(pos, marks)
         vel = _limit_motion(vel, desired, limits, dt)
-        pos = pos + vel * dt
+        moved = _keep_apart(pos + vel * dt, MIN_SEPARATION_M)
+        vel, pos = (moved - pos) / dt, moved
         speed = np.linalg.norm(vel, axis=1)
         face = np.where(speed > 1.0, np.arctan2(vel[:, 1], vel[:, 0]), np.arctan2(*(focus[s] - pos).T[::-1]))
         heading = heading + np.clip(_wrap(face - heading), -6.0 * dt, 6.0 * dt)  # at most ~340 deg/s
@@ -150,6 +154,24 @@ def _separation(pos: np.ndarray, marks: list[tuple[int, int]]) -> np.ndarray:
         near[a, b] = near[b, a] = 0.45
     push = np.clip(near - r, 0, None) / near * 3.0
     return (push[..., None] * d / np.maximum(r, 1e-6)[..., None]).sum(1)
+
+
+def _keep_apart(pos: np.ndarray, min_m: float, sweeps: int = 4) -> np.ndarray:
+    """P x 2 positions with every pair at least min_m apart: each pair closer than that is pushed
+    apart along its line, half each, a few Gauss-Seidel-like sweeps (position-based dynamics'
+    contact projection). The steering's separation term is soft and a runner could pass through a
+    defender; bodies cannot. A coincident pair is split along x."""
+    pos = pos.copy()
+    for _ in range(sweeps):
+        d = pos[:, None] - pos[None]
+        r = np.linalg.norm(d, axis=-1)
+        np.fill_diagonal(r, np.inf)
+        deficit = np.clip(min_m - r, 0, None)
+        if not deficit.any():
+            break
+        u = np.where(r[..., None] > 1e-9, d / np.maximum(r, 1e-9)[..., None], np.sign(np.subtract.outer(np.arange(len(pos)), np.arange(len(pos))))[..., None] * [1.0, 0.0])
+        pos += 0.5 * (deficit[..., None] * u).sum(1)
+    return pos
 
 
 def _clamp_field(p: np.ndarray, L: float, W: float, margin: float) -> np.ndarray:

@@ -42,7 +42,7 @@ from sportcap.sim.venue import Venue, load_venue
 BODY_REFLECTIVITY = 0.45  # skin and kit, diffuse
 
 
-SIMULATOR_VERSION = 2  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted)
+SIMULATOR_VERSION = 3  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted; 3: players do not pass through each other)
 
 
 @dataclass(frozen=True)
