@@ -427,3 +427,21 @@ def test_cli_train_set_and_steps_reach_the_config(tmp_path, monkeypatch, capsys)
     assert "expected KEY=VALUE" in capsys.readouterr().err
     assert cli.main([*args, "--steps", "0"]) == 1  # validated like the file's train.steps
     assert "train.steps" in capsys.readouterr().err
+
+
+def test_the_meta_names_the_commit_the_run_started_from(tmp_path, monkeypatch):
+    # Regression: the commit was read after the window cache was built (49 minutes for the shipped
+    # run), when the tree had moved on, so the meta named a later commit than the code that ran.
+    from sportcap.sparkle import train as train_module
+
+    head = ["started"]
+    build = train_module.ensure_data
+
+    def slow_build(*args):
+        head[0] = "moved on"
+        return build(*args)
+
+    monkeypatch.setattr(train_module, "_git_commit", lambda: head[0])
+    monkeypatch.setattr(train_module, "ensure_data", slow_build)
+    _, meta = checkpoint.load(train(_config(tmp_path, steps=1), tmp_path / "run", progress=False))
+    assert meta["commit"] == "started"

@@ -184,6 +184,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    commit = _git_commit()  # before the cache is built: the tree may move on during a long build
     t = cfg.train
     torch.set_num_threads(t["threads"])
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
@@ -225,7 +226,6 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
     body = BodyModel(body_data)
     loss_fn = losses if cfg.kind == "sparkle" else baseline_losses
     weights = LOSS_WEIGHTS | {"smpl_joints": t["smpl_joints_weight"]}
-    commit = _git_commit()  # the code the run starts from (a long run's tree may move on under it)
     t0, step0, log = time.monotonic(), step, (out / "log.jsonl").open("a")
     while step < t["steps"]:
         model.train()
