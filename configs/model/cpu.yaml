@@ -3,8 +3,8 @@
 # this run without the rig windows (--set data.rig_train_windows=0 --set data.rig_val_windows=0),
 # resumed to 10,000 steps with `--set model.view_align=true`, then fine-tuned to 13,000 with them
 # (`--init`), then 3,000 steps onto the regenerated anchors, 4,000 more, 4,000 more with
-# `--set train.smpl_joints_weight=0.01` and 4,000 more at 0.03, twice (each `--init --restart-schedule`;
-# docs/sparkle_training.md).
+# `--set train.smpl_joints_weight=0.01` and 4,000 more at 0.03, twice, then 8,000, 5,000 and 5,000
+# more (54,000 in all; each `--init --restart-schedule`; docs/sparkle_training.md).
 model:
   point_width: 128
   traj_width: 32
