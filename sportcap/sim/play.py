@@ -19,8 +19,8 @@ import numpy as np
 
 SCENARIOS = ("open", "corner", "basketball")
 TEAM_REFEREE = 2
-# The closest two players' ground positions (their pelvises) come: two torsos about 0.22 m deep
-# and 0.35 m wide in contact, front to back or at an angle.
+# How close two players' ground positions (their pelvises) may come: two torsos about 0.22 m deep
+# and 0.35 m wide touch at about this distance, front to back or at an angle.
 MIN_SEPARATION_M = 0.35
 
 
@@ -158,10 +158,12 @@ def _separation(pos: np.ndarray, marks: list[tuple[int, int]]) -> np.ndarray:
 
 def _keep_apart(pos: np.ndarray, min_m: float, sweeps: int = 4) -> np.ndarray:
     """P x 2 positions with every pair at least min_m apart: each pair closer than that is pushed
-    apart along its line, half each, a few Gauss-Seidel-like sweeps (position-based dynamics'
-    contact projection). The steering's separation term is soft and a runner could pass through a
+    apart along its line, half each, in a few Jacobi sweeps (position-based dynamics' contact
+    projection). The steering's separation term is soft and a runner could pass through a
     defender; bodies cannot. A coincident pair is split along x."""
     pos = pos.copy()
+    i = np.arange(len(pos))
+    along_x = np.sign(i[:, None] - i[None])[..., None] * np.array([1.0, 0.0])
     for _ in range(sweeps):
         d = pos[:, None] - pos[None]
         r = np.linalg.norm(d, axis=-1)
@@ -169,7 +171,7 @@ def _keep_apart(pos: np.ndarray, min_m: float, sweeps: int = 4) -> np.ndarray:
         deficit = np.clip(min_m - r, 0, None)
         if not deficit.any():
             break
-        u = np.where(r[..., None] > 1e-9, d / np.maximum(r, 1e-9)[..., None], np.sign(np.subtract.outer(np.arange(len(pos)), np.arange(len(pos))))[..., None] * [1.0, 0.0])
+        u = np.where(r[..., None] > 1e-9, d / np.maximum(r, 1e-9)[..., None], along_x)
         pos += 0.5 * (deficit[..., None] * u).sum(1)
     return pos
 
