@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import os
 
 ENV = "SPORTCAP_ALLOCATOR"  # "system" leaves the C library's allocator as it is
@@ -34,7 +35,7 @@ def keep_freed_memory() -> bool:
         raise ValueError(f"{ENV}={choice!r}: expected 'keep' (the default) or 'system'")
     if choice == "system":
         return False
-    mallopt = _libc_function("mallopt", [ctypes.c_int, ctypes.c_int], ctypes.c_int)
+    mallopt = _libc_function("mallopt", (ctypes.c_int, ctypes.c_int), ctypes.c_int)
     if mallopt is None:
         return False
     return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
@@ -49,18 +50,20 @@ def in_use_bytes() -> int | None:
     """Bytes that glibc's malloc has handed out and not had back (heap chunks and mmapped blocks,
     all arenas); None on another C library or glibc before 2.33. What the resident memory holds
     beyond this is freed memory kept for reuse, code, or other allocators' (rerun's mimalloc)."""
-    mallinfo2 = _libc_function("mallinfo2", [], _MallInfo2)
+    mallinfo2 = _libc_function("mallinfo2", (), _MallInfo2)
     if mallinfo2 is None:
         return None
     m = mallinfo2()
     return m.uordblks + m.hblkhd
 
 
-def _libc_function(name: str, argtypes: list, restype):
-    """The C library's function `name`, typed; None where the library or the function is missing."""
+@functools.lru_cache(maxsize=None)
+def _libc_function(name: str, argtypes: tuple, restype):
+    """The C library's function `name`, typed; None where the library or the function is missing.
+    Looked up once: find_library runs ldconfig, and in_use_bytes is sampled once a second."""
     try:
         f = getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
     except (OSError, AttributeError):
         return None
-    f.argtypes, f.restype = argtypes, restype
+    f.argtypes, f.restype = list(argtypes), restype
     return f

@@ -62,6 +62,12 @@ class Run:
     samples: np.ndarray  # S x 3: seconds since the start, RSS MB, glibc's in-use MB (NaN: not glibc)
 
 
+def resident_mb() -> float:
+    """This process's resident memory now, MB (/proc/self/statm)."""
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
 def _child(samples_path: str, argv: list[str]) -> int:
     """In the child: `sportcap process argv` with a thread writing a sample a second to
     samples_path, then the peak RSS (kB) on stdout."""
@@ -70,16 +76,13 @@ def _child(samples_path: str, argv: list[str]) -> int:
     from sportcap.allocator import in_use_bytes
     from sportcap.cli import main as cli_main
 
-    page = os.sysconf("SC_PAGE_SIZE")
     t0 = time.perf_counter()
     done = threading.Event()
 
     def sample(f) -> None:
         while not done.is_set():
-            with open("/proc/self/statm") as statm:
-                rss = int(statm.read().split()[1]) * page / 2**20
             in_use = in_use_bytes()
-            f.write(f"{time.perf_counter() - t0:.2f} {rss:.2f} {in_use / 2**20 if in_use is not None else float('nan'):.2f}\n")
+            f.write(f"{time.perf_counter() - t0:.2f} {resident_mb():.2f} {in_use / 2**20 if in_use is not None else float('nan'):.2f}\n")
             f.flush()
             done.wait(1.0)
 

@@ -15,7 +15,6 @@ the two rows is what that costs.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -25,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from bench_memory import floor, growth_kb_per_frame  # noqa: E402
+from bench_memory import floor, growth_kb_per_frame, resident_mb  # noqa: E402
 
 
 def _child(gt_path: str, repeat: int, points: int, footer: bool, samples_path: str) -> None:
@@ -41,7 +40,6 @@ def _child(gt_path: str, repeat: int, points: int, footer: bool, samples_path: s
     P, T = joints.shape[:2]
     period = int(stamps[-1] - stamps[0]) + int(np.median(np.diff(stamps)))
     rng = np.random.default_rng(0)
-    page = os.sysconf("SC_PAGE_SIZE")
     with tempfile.TemporaryDirectory() as tmp, RerunWriter(Path(tmp) / "session.rrd", write_footer=footer) as w, \
             open(samples_path, "w") as f:
         for r in range(repeat):
@@ -55,8 +53,7 @@ def _child(gt_path: str, repeat: int, points: int, footer: bool, samples_path: s
                     point_track=ids[owner].astype(np.int32), track_ids=ids, position=pelvis, velocity=np.zeros((P, 2)),
                     size=np.tile([0.6, 0.5, 1.8], (P, 1)), n_points=np.bincount(owner, minlength=P), confidence=np.ones(P),
                     skeletons=joints[:, t]))
-                with open("/proc/self/statm") as statm:
-                    f.write(f"{int(statm.read().split()[1]) * page / 2**20:.2f}\n")
+                f.write(f"{resident_mb():.2f}\n")
 
 
 def main() -> int:
