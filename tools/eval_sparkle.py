@@ -122,6 +122,9 @@ def main(argv=None) -> int:
         for label, arrays in subsets:
             m = evaluate(model, data.Windows(arrays, augment=False), body, vertices=True)
             rows.append({"row": f"{which}: {label}", **m})
+            if not m["person_frames"]:  # a band with no window in it
+                print(f"| {which} | {label} | 0 |" + " n/a |" * 7)
+                continue
             print(f"| {which} | {label} | {m['person_frames']} | {m['j_err_l']:.1f} | {m['j_err_g']:.1f} | {m['ang_err']:.1f} | "
                   f"{m['sparkle_j_err_l']:.1f} | {m['heading_err']:.1f} | {m['heading_flip']:.1f} | {m['j_err_l_flipped']:.1f} |")
     if a.by_joint:
