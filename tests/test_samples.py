@@ -124,3 +124,24 @@ def test_rig_windows_need_the_rigs_presets_and_keep_random_windows_as_they_were(
         m = s["mask"]
         assert m.sum(1).tolist() == n and int(s["views"]) == views and abs(float(s["distance"]) - d) < 1e-4
         assert np.allclose(s["points"][m].double().mean(0).numpy(), mean, atol=1e-3)
+
+
+def test_near_rig_windows_stand_the_person_close_to_a_sensor_and_on_the_field():
+    """rig_near_m: the person within that distance (ground plane) of one of the rig's sensors and on
+    the court (the sensors stand 1.5 m off it), seen as any rig window is; a field no sensor is that
+    close to is refused by name."""
+    from dataclasses import replace
+
+    import pytest
+
+    from sportcap.sim.sensors import load_rig
+
+    rig = load_rig(RIG[0][0])
+    cfg = SampleConfig(seed=4, window=2, sensors=("os1-64-1024",), rigs=RIG, rig_near_m=4.0)
+    for s in _take(PersonWindows(cfg), 5):
+        start = s["joints"][0, 0, :2].numpy()  # the motion is moved so that it starts at the drawn place
+        assert float(s["distance"]) <= 4.0
+        assert min(np.linalg.norm(x.position[:2] - start) for x in rig) < 4.5
+        assert abs(start[0]) < 14.5 and abs(start[1]) < 8.0  # the 28 x 15 m court, plus the first frame's sway
+    with pytest.raises(ValueError, match="rig_near_m 1: no place on the 28 x 15 m field"):
+        next(iter(PersonWindows(replace(cfg, rig_near_m=1.0))))

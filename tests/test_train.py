@@ -209,12 +209,13 @@ def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
     aligned = train(TrainConfig.load(p, (("model.view_align", "true"),)), tmp_path / "v", data_dir=tmp_path / "s" / "data", progress=False)
     assert checkpoint.load(aligned)[0].cfg.view_align
     cmd = [sys.executable, "tools/eval_sparkle.py", "--sparkle", str(run), "--data", str(tmp_path / "s" / "data"),
-           "--max-distance", "45", "--bands", "5,45", "--train-check", "2"]
+           "--max-distance", "45", "--bands", "5,45,300", "--train-check", "2"]
     r = subprocess.run([*cmd, "--by-views", "--by-joint", "--also", f"view-aligned={aligned}", "--json", str(tmp_path / "rows.json")],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "| view-aligned | " in r.stdout and "| Sparkle (ours, cpu model) |" in r.stdout
     assert "| with the mirror pass (test-time average" in r.stdout and "| wrist | " in r.stdout
+    assert "| sparkle | held-out, 45-300 m | 0 | n/a |" in r.stdout  # regression: an empty band raised KeyError
     rows = json.loads((tmp_path / "rows.json").read_text())
     assert 0 <= rows[0]["j_err_l_flipped"] <= rows[0]["j_err_l"]
     per = next(x for x in rows if x["row"] == "sparkle per joint")  # the joints' errors average to J Err(L)
@@ -283,6 +284,30 @@ def test_rig_windows_get_their_own_shards_and_are_scored_alone(tmp_path):
     assert rows["val_0.npz"] + rows["val_rig_*.npz"] == rows["val_*.npz"] and rows["val_rig_*.npz"] > 0
     with pytest.raises(ConfigError, match="rigs"):
         TrainConfig.load(tmp_path / "sparkle_1.yaml", (("data.rigs", "[{sensors: basketball-2x-os1-64}]"),))
+
+
+def test_near_windows_get_their_own_shards_and_leave_older_shards_valid(tmp_path):
+    """data.near_m with near_*_windows: train_near_0 / val_near_0, the person within near_m of a
+    rig's sensor; a shard's recipe names rig_near_m only when it is set, so the shards simulated
+    before the setting existed still serve the runs that do not ask for it."""
+    from dataclasses import replace
+
+    from sportcap.sim.samples import SampleConfig
+    from sportcap.sparkle.train import ensure_data
+
+    assert "rig_near_m" not in data.recipe(SampleConfig(), 1) and data.recipe(replace(SampleConfig(), rig_near_m=5.0), 1)["rig_near_m"] == 5.0
+    near = (("data.sensors", "[os1-128-1024, os1-64-1024]"), ("data.rigs", "[{sensors: basketball-2x-os1-64, venue: basketball}]"),
+            ("data.near_m", "4.0"), ("data.near_train_windows", "2"), ("data.near_val_windows", "1"))
+    _config(tmp_path, steps=1)
+    cfg = TrainConfig.load(tmp_path / "sparkle_1.yaml", near)
+    cache = tmp_path / "cache"
+    train_paths, val_paths = ensure_data(cfg, cache)
+    assert [p.name for p in train_paths] == ["train_0.npz", "train_near_0.npz"] and [p.name for p in val_paths] == ["val_0.npz", "val_near_0.npz"]
+    assert data.read(train_paths[1:])["distance"].max() <= 4.0
+    with pytest.raises(data.DataError, match="train_near_0.npz: simulated with rig_near_m=4.0, this run asks for rig_near_m=6.0"):
+        ensure_data(TrainConfig.load(tmp_path / "sparkle_1.yaml", (*near, ("data.near_m", "6.0"))), cache)
+    with pytest.raises(ValueError, match="near windows asked for but near_m is not set"):
+        data.sample_config({"rigs": [{"sensors": "basketball-2x-os1-64", "venue": "basketball"}]}, "train", 0, "near")
 
 
 def test_baseline_trains_on_the_same_cache(tmp_path):

@@ -12,7 +12,11 @@ The views come one of two ways. Random (the default): a sensor preset, a distanc
 height, plus up to max_views - 1 more sensors around the person, each pitched at the person.
 Rig (`rigs` set): a rig from configs/sensors with its fixed poses, the person anywhere on its
 venue's field and every sensor in range seeing it, so a player near a pole is cut by that pole's
-field of view and a player mid-field is seen from all sides, as in a recorded session.
+field of view and a player mid-field is seen from all sides, as in a recorded session. With
+`rig_near_m` the person stands within that distance of one of the rig's sensors: drawn anywhere,
+about 2 % of rig windows are the football poles' close views (the legs below the field of view,
+or only the far sensors seeing the player), which are 8-10 % of a session's player-frames within
+30 m of a sensor.
 
 The pose is held for the whole sweep (10 Hz frames): within-sweep motion, which the session
 simulator models, matters little for a single-person crop and would cost a pose per column group.
@@ -57,6 +61,7 @@ class SampleConfig:
     max_occluders: int = 3
     max_views: int = 3  # sensors seeing the person (1 to this many, uniformly)
     rigs: tuple[tuple[str, str], ...] = ()  # (rig, venue) names: rig views instead of random ones
+    rig_near_m: float = 0.0  # > 0: rig windows put the person this close (ground plane) to one of the rig's sensors
     split: str = "train"
     seed: int = 0
     mirror: bool = True
@@ -157,12 +162,22 @@ class PersonWindows(torch.utils.data.IterableDataset):
         the distance to the nearest sensor and its preset, and the xy of one of them (to put
         occluders in front of)."""
         views, field = self.rigs[rng.integers(len(self.rigs))]
-        target = rng.uniform(-0.5, 0.5, 2) * field
+        target = self._near_sensor(rng, views, field) if self.cfg.rig_near_m > 0 else rng.uniform(-0.5, 0.5, 2) * field
         d = np.array([np.linalg.norm(v.origin[:2] - target) for v in views])
         nearest = views[int(d.argmin())]
         seen = [v for v, dv in zip(views, d) if dv < v.spec.max_range_m] or [nearest]
         front = seen[rng.integers(len(seen))].origin[:2]
         return seen, target, float(d.min()), nearest.spec.model, front
+
+    def _near_sensor(self, rng, views: list["_View"], field: np.ndarray) -> np.ndarray:
+        """A place on the field (xy) within rig_near_m of one of the sensors, uniform over the
+        disc's part on the field (rejection: the poles stand behind the lines)."""
+        r = self.cfg.rig_near_m
+        for _ in range(1000):
+            xy = views[rng.integers(len(views))].origin[:2] + r * np.sqrt(rng.random()) * _unit(rng.normal(size=2))
+            if np.all(np.abs(xy) <= 0.5 * field):
+                return xy
+        raise ValueError(f"rig_near_m {r:g}: no place on the {field[0]:g} x {field[1]:g} m field that close to a sensor")
 
     def _near_rays(self, view: "_View", target: np.ndarray) -> np.ndarray:
         """Directions (R x 3) of the rays of `view` aimed near a person standing at `target` (xy):

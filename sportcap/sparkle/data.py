@@ -33,6 +33,7 @@ from sportcap.sparkle.points import farthest_point_sample, gather_points, normal
 # 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions); 4: each shard records the
 # settings it was simulated from (the windows as in 3)
 DATA_VERSION = "sportcap-windows-4"
+ADDED_FIELDS = {"rig_near_m": 0.0}  # SampleConfig fields newer than version 4's shards, with their defaults
 KEYS_F16 = ("points",)
 KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")
 VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact in the pipeline, so only a little
@@ -86,7 +87,11 @@ def recipe(cfg: SampleConfig, windows: int) -> dict:
     for rig, venue in cfg.rigs:
         files[f"rig {rig}"], files[f"venue {venue}"] = find_config("sensors", rig), find_config("venues", venue)
     digest = {f"sha256 of {k}": hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for k, p in files.items()}
-    return json.loads(json.dumps({**{k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}, "windows": windows, **digest}))
+    fields = {k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}
+    for k, default in ADDED_FIELDS.items():  # at their default they leave the shard's recipe as it was
+        if fields[k] == default:
+            del fields[k]
+    return json.loads(json.dumps({**fields, "windows": windows, **digest}))
 
 
 def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
@@ -167,19 +172,26 @@ class Windows(torch.utils.data.Dataset):
         }
 
 
-RIG_KEYS = ("rigs", "rig_train_windows", "rig_val_windows")
+RIG_KEYS = ("rigs", "rig_train_windows", "rig_val_windows", "near_m", "near_train_windows", "near_val_windows")
 CACHE_KEYS = ("train_windows", "val_windows", "shards", "seed")  # how much to simulate and from which seed
+KINDS = ("random", "rig", "near")  # the views of a shard: random ones, a rig's, a rig's with the person near a sensor
 
 
-def sample_config(d: dict, split: str, seed: int, rig: bool = False) -> SampleConfig:
-    """SampleConfig from a config's `data` section (keys validated: an unknown key names itself);
-    with rig, the windows are seen by the section's `rigs` ({sensors, venue} each) instead."""
-    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "rigs"}
+def sample_config(d: dict, split: str, seed: int, kind: str = "random") -> SampleConfig:
+    """SampleConfig from a config's `data` section (keys validated: an unknown key names itself)
+    for windows of one of KINDS: random views, or seen by the section's `rigs` ({sensors, venue}
+    each), with kind "near" the person within `near_m` of one of the rig's sensors."""
+    names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "rigs", "rig_near_m"}
     bad = sorted(set(d) - names - set(CACHE_KEYS) - set(RIG_KEYS))
     if bad:
         raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(CACHE_KEYS) | set(RIG_KEYS)))})")
+    if kind not in KINDS:
+        raise ValueError(f"window kind {kind!r} is not one of {KINDS}")
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-    rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if rig else ()
-    if rig and not rigs:
-        raise ValueError("data: rig windows asked for but no rigs given")
-    return replace(SampleConfig(**kw), split=split, seed=seed, rigs=rigs)
+    rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if kind != "random" else ()
+    if kind != "random" and not rigs:
+        raise ValueError(f"data: {kind} windows asked for but no rigs given")
+    near = float(d.get("near_m", 0.0)) if kind == "near" else 0.0
+    if kind == "near" and near <= 0:
+        raise ValueError("data: near windows asked for but near_m is not set")
+    return replace(SampleConfig(**kw), split=split, seed=seed, rigs=rigs, rig_near_m=near)

@@ -48,6 +48,9 @@ SCHEMA = {
         "rigs": Optional(ListOf({"sensors": str, "venue": str}, min_len=1), None),
         "rig_train_windows": Optional(Number(0, 1e9, integer=True), 0),
         "rig_val_windows": Optional(Number(0, 1e9, integer=True), 0),
+        "near_m": Optional(Number(0.5, 300), None),
+        "near_train_windows": Optional(Number(0, 1e9, integer=True), 0),
+        "near_val_windows": Optional(Number(0, 1e9, integer=True), 0),
         "seed": Optional(Number(0, 2**31, integer=True), 0),  # the simulation's; train.seed the batches'
     },
     "train": {
@@ -87,8 +90,8 @@ class TrainConfig:
         return DirectRegression(BaselineConfig.from_dict(self.model), body_data)
 
 
-def shard_seed(seed: int, split: str, i: int, rig: bool = False) -> int:
-    return 1000 * seed + (500 if split == "val" else 0) + (200 if rig else 0) + i
+def shard_seed(seed: int, split: str, i: int, kind: str = "random") -> int:
+    return 1000 * seed + (500 if split == "val" else 0) + {"random": 0, "rig": 200, "near": 300}[kind] + i
 
 
 def _build_shard(job):
@@ -100,22 +103,24 @@ def _build_shard(job):
 
 def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path]]:
     """The cache's shards in data_dir, simulating the missing ones (one process per shard):
-    {split}_{i}.npz with random views, and {split}_rig_{i}.npz seen by the config's rigs. A shard
-    already there must have been simulated from this config's data section (else DataError)."""
+    {split}_{i}.npz with random views, {split}_rig_{i}.npz seen by the config's rigs and
+    {split}_near_{i}.npz by the rigs with the person near a sensor. A shard already there must
+    have been simulated from this config's data section (else DataError)."""
     d, seed = cfg.data, cfg.data.get("seed", 0)
     k = d.get("shards", 1)
     jobs, paths = [], {"train": [], "val": []}
-    for split, total, rig in (("train", d["train_windows"], False), ("val", d["val_windows"], False),
-                              ("train", d.get("rig_train_windows", 0), True), ("val", d.get("rig_val_windows", 0), True)):
-        n = min(k if split == "train" else 1, total)
-        for i in range(n):
-            p = data_dir / f"{split}{'_rig' if rig else ''}_{i}.npz"
-            paths[split].append(p)
-            sample_cfg, windows = data.sample_config(d, split, shard_seed(seed, split, i, rig), rig), math.ceil(total / n)
-            if p.exists():
-                data.check(p, sample_cfg, windows)
-            else:
-                jobs.append((sample_cfg, windows, p))
+    for kind, prefix in (("random", ""), ("rig", "rig_"), ("near", "near_")):
+        for split in ("train", "val"):
+            total = d[f"{split}_windows"] if kind == "random" else d.get(f"{kind}_{split}_windows", 0)
+            n = min(k if split == "train" else 1, total)
+            for i in range(n):
+                p = data_dir / f"{split}_{prefix}{i}.npz"
+                paths[split].append(p)
+                sample_cfg, windows = data.sample_config(d, split, shard_seed(seed, split, i, kind), kind), math.ceil(total / n)
+                if p.exists():
+                    data.check(p, sample_cfg, windows)
+                else:
+                    jobs.append((sample_cfg, windows, p))
     if jobs:
         print(f"simulating {len(jobs)} data shard(s) into {data_dir} ...", flush=True)
         with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as ex:
