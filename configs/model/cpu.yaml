@@ -1,10 +1,12 @@
 # The shipped model: small enough to train on a laptop CPU in an hour and to run 25 players in
 # real time. `sportcap train --config configs/model/cpu.yaml --out DIR`. The shipped checkpoint is
-# this run without the rig windows (--set data.rig_train_windows=0 --set data.rig_val_windows=0),
+# this run without the rig and near windows (--set data.rig_train_windows=0 --set
+# data.rig_val_windows=0, and the same for near_*; every run before the last without near_*),
 # resumed to 10,000 steps with `--set model.view_align=true`, then fine-tuned to 13,000 with them
 # (`--init`), then 3,000 steps onto the regenerated anchors, 4,000 more, 4,000 more with
 # `--set train.smpl_joints_weight=0.01` and 4,000 more at 0.03, twice, then 8,000, 5,000 and 5,000
-# more (54,000 in all; each `--init --restart-schedule`; docs/sparkle_training.md).
+# more, and 5,000 more with the near windows below (59,000 in all; each `--init
+# --restart-schedule`; docs/sparkle_training.md).
 model:
   point_width: 128
   traj_width: 32
