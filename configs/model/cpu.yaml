@@ -39,7 +39,7 @@ data:
   rig_train_windows: 4000
   rig_val_windows: 600
   # and the rigs' close views (the person within near_m of a sensor: legs below a pole's field of
-  # view, or seen by the far sensors only), about 2 % of the rig windows and 8-10 % of a session's
+  # view, or seen by the far sensors only), about 3 % of the rig windows and 8-10 % of a session's
   # player-frames within 30 m (docs/sparkle_training.md; added at 54,000 steps)
   near_m: 12.0
   near_train_windows: 2000

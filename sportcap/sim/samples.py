@@ -14,7 +14,7 @@ Rig (`rigs` set): a rig from configs/sensors with its fixed poses, the person an
 venue's field and every sensor in range seeing it, so a player near a pole is cut by that pole's
 field of view and a player mid-field is seen from all sides, as in a recorded session. With
 `rig_near_m` the person stands within that distance of one of the rig's sensors: drawn anywhere,
-about 2 % of rig windows are the football poles' close views (the legs below the field of view,
+about 3 % of rig windows are the football poles' close views (the legs below the field of view,
 or only the far sensors seeing the player), which are 8-10 % of a session's player-frames within
 30 m of a sensor.
 
