@@ -174,7 +174,9 @@ class Windows(torch.utils.data.Dataset):
 
 RIG_KEYS = ("rigs", "rig_train_windows", "rig_val_windows", "near_m", "near_train_windows", "near_val_windows")
 CACHE_KEYS = ("train_windows", "val_windows", "shards", "seed")  # how much to simulate and from which seed
-KINDS = ("random", "rig", "near")  # the views of a shard: random ones, a rig's, a rig's with the person near a sensor
+# The views of a shard (random ones, a rig's, a rig's with the person near a sensor): its file
+# name's infix and its simulation seed's offset
+KINDS = {"random": ("", 0), "rig": ("rig_", 200), "near": ("near_", 300)}
 
 
 def sample_config(d: dict, split: str, seed: int, kind: str = "random") -> SampleConfig:
@@ -186,7 +188,7 @@ def sample_config(d: dict, split: str, seed: int, kind: str = "random") -> Sampl
     if bad:
         raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(CACHE_KEYS) | set(RIG_KEYS)))})")
     if kind not in KINDS:
-        raise ValueError(f"window kind {kind!r} is not one of {KINDS}")
+        raise ValueError(f"window kind {kind!r} is not one of {tuple(KINDS)}")
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
     rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if kind != "random" else ()
     if kind != "random" and not rigs:

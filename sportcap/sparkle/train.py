@@ -11,6 +11,7 @@ on other data): its step count carries on, with a fresh optimiser.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -91,7 +92,7 @@ class TrainConfig:
 
 
 def shard_seed(seed: int, split: str, i: int, kind: str = "random") -> int:
-    return 1000 * seed + (500 if split == "val" else 0) + {"random": 0, "rig": 200, "near": 300}[kind] + i
+    return 1000 * seed + (500 if split == "val" else 0) + data.KINDS[kind][1] + i
 
 
 def _build_shard(job):
@@ -109,18 +110,17 @@ def ensure_data(cfg: TrainConfig, data_dir: Path) -> tuple[list[Path], list[Path
     d, seed = cfg.data, cfg.data.get("seed", 0)
     k = d.get("shards", 1)
     jobs, paths = [], {"train": [], "val": []}
-    for kind, prefix in (("random", ""), ("rig", "rig_"), ("near", "near_")):
-        for split in ("train", "val"):
-            total = d[f"{split}_windows"] if kind == "random" else d.get(f"{kind}_{split}_windows", 0)
-            n = min(k if split == "train" else 1, total)
-            for i in range(n):
-                p = data_dir / f"{split}_{prefix}{i}.npz"
-                paths[split].append(p)
-                sample_cfg, windows = data.sample_config(d, split, shard_seed(seed, split, i, kind), kind), math.ceil(total / n)
-                if p.exists():
-                    data.check(p, sample_cfg, windows)
-                else:
-                    jobs.append((sample_cfg, windows, p))
+    for kind, split in itertools.product(data.KINDS, ("train", "val")):
+        total = d[f"{split}_windows"] if kind == "random" else d.get(f"{kind}_{split}_windows", 0)
+        n = min(k if split == "train" else 1, total)
+        for i in range(n):
+            p = data_dir / f"{split}_{data.KINDS[kind][0]}{i}.npz"
+            paths[split].append(p)
+            sample_cfg, windows = data.sample_config(d, split, shard_seed(seed, split, i, kind), kind), math.ceil(total / n)
+            if p.exists():
+                data.check(p, sample_cfg, windows)
+            else:
+                jobs.append((sample_cfg, windows, p))
     if jobs:
         print(f"simulating {len(jobs)} data shard(s) into {data_dir} ...", flush=True)
         with ProcessPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as ex:
