@@ -288,14 +288,20 @@ def test_rig_windows_get_their_own_shards_and_are_scored_alone(tmp_path):
 
 def test_near_windows_get_their_own_shards_and_leave_older_shards_valid(tmp_path):
     """data.near_m with near_*_windows: train_near_0 / val_near_0, the person within near_m of a
-    rig's sensor; a shard's recipe names rig_near_m only when it is set, so the shards simulated
-    before the setting existed still serve the runs that do not ask for it."""
+    rig's sensor; a shard simulated before the setting existed (its recipe lacks it) had its
+    default, so it still serves the runs that do not ask for it and is refused by those that do."""
+    import json
     from dataclasses import replace
 
     from sportcap.sim.samples import SampleConfig
     from sportcap.sparkle.train import ensure_data
 
-    assert "rig_near_m" not in data.recipe(SampleConfig(), 1) and data.recipe(replace(SampleConfig(), rig_near_m=5.0), 1)["rig_near_m"] == 5.0
+    older = data.recipe(SampleConfig(), 1)
+    del older["rig_near_m"]
+    np.savez(tmp_path / "older.npz", version=np.array(data.DATA_VERSION), recipe=np.array(json.dumps(older)))
+    data.check(tmp_path / "older.npz", SampleConfig(), 1)
+    with pytest.raises(data.DataError, match="older.npz: simulated with rig_near_m=0.0, this run asks for rig_near_m=5.0"):
+        data.check(tmp_path / "older.npz", replace(SampleConfig(), rig_near_m=5.0), 1)
     near = (("data.sensors", "[os1-128-1024, os1-64-1024]"), ("data.rigs", "[{sensors: basketball-2x-os1-64, venue: basketball}]"),
             ("data.near_m", "4.0"), ("data.near_train_windows", "2"), ("data.near_val_windows", "1"))
     _config(tmp_path, steps=1)

@@ -33,7 +33,6 @@ from sportcap.sparkle.points import farthest_point_sample, gather_points, normal
 # 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions); 4: each shard records the
 # settings it was simulated from (the windows as in 3)
 DATA_VERSION = "sportcap-windows-4"
-ADDED_FIELDS = {"rig_near_m": 0.0}  # SampleConfig fields newer than version 4's shards, with their defaults
 KEYS_F16 = ("points",)
 KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")
 VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact in the pipeline, so only a little
@@ -79,6 +78,11 @@ def build(cfg: SampleConfig, windows: int, path: str | os.PathLike, progress: bo
     return Path(path)
 
 
+def _settings(cfg: SampleConfig) -> dict:
+    """Every SampleConfig field of cfg, as JSON values."""
+    return json.loads(json.dumps({k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}))
+
+
 def recipe(cfg: SampleConfig, windows: int) -> dict:
     """What a shard is simulated from, as JSON values: every SampleConfig field, the window count
     and a content hash of each file the windows come from beside the code (the body asset, the
@@ -87,16 +91,14 @@ def recipe(cfg: SampleConfig, windows: int) -> dict:
     for rig, venue in cfg.rigs:
         files[f"rig {rig}"], files[f"venue {venue}"] = find_config("sensors", rig), find_config("venues", venue)
     digest = {f"sha256 of {k}": hashlib.sha256(Path(p).read_bytes()).hexdigest()[:16] for k, p in files.items()}
-    fields = {k: getattr(cfg, k) for k in SampleConfig.__dataclass_fields__}
-    for k, default in ADDED_FIELDS.items():  # at their default they leave the shard's recipe as it was
-        if fields[k] == default:
-            del fields[k]
-    return json.loads(json.dumps({**fields, "windows": windows, **digest}))
+    return {**_settings(cfg), "windows": windows, **digest}
 
 
 def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
     """Raise DataError naming the shard at path and the first setting it was simulated with other
-    than `cfg` and `windows` ask: a cache is shared between runs only when their data agrees."""
+    than `cfg` and `windows` ask: a cache is shared between runs only when their data agrees. A
+    SampleConfig field the stored recipe lacks was added after the shard was simulated, which then
+    had the field's default (a new field's default keeps the windows as they were)."""
     try:
         with np.load(path, allow_pickle=False) as z:
             version = str(z["version"]) if "version" in z.files else "none"
@@ -106,6 +108,7 @@ def check(path: str | os.PathLike, cfg: SampleConfig, windows: int) -> None:
     if version != DATA_VERSION or stored is None:
         raise DataError(f"{path}: not a {DATA_VERSION} shard (version {version}); delete it to simulate it again")
     want = recipe(cfg, windows)
+    stored = {**_settings(SampleConfig()), **stored}
     for k in sorted(set(want) | set(stored)):
         if stored.get(k) != want.get(k):
             raise DataError(f"{path}: simulated with {k}={stored.get(k)}, this run asks for {k}={want.get(k)}; "
