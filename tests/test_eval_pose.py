@@ -73,6 +73,7 @@ def test_exact_predictions_score_zero(truth, tmp_path, capsys):
     for m in ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "skeleton_j_err_l", "skeleton_j_err_g"):
         assert s["all"][m] < 0.5, (m, s["all"])
     assert s["all"]["ang_err"] < 0.1 and s["all"]["heading_err"] < 0.1 and s["all"]["heading_flip"] == 0
+    assert s["all"]["accel_err_l"] < 0.01  # m/s^2, on the frames either side of a gap too (3, 4 dropped)
     assert sum(r["n"] for r in s["by_distance"].values()) == s["player_frames"]
     assert sum(r["n"] for r in s["by_clear_views"].values()) == s["player_frames"]
     assert "J Err(L)" in (tmp_path / "r.md").read_text()
@@ -123,6 +124,31 @@ def test_a_body_turned_about_the_vertical_scores_its_heading(truth, tmp_path, ca
     a = json.loads(out)["all"]
     assert abs(a["heading_err"] - 80.0) < 0.5  # (180 + 60 + 0) / 3
     assert abs(a["heading_flip"] - 100 / 3) < 0.1  # only the backwards one is flipped
+
+
+@pytest.mark.parametrize("gap", [False, True], ids=["no-gap", "gap-after"])
+def test_accel_err_scores_a_one_frame_jump_of_the_root_relative_joints(truth, tmp_path, capsys, gap):
+    """A body turned 90 deg about its pelvis in one frame only: its root-relative joints jump by
+    D there, so the second differences are D, -2D, D at frames 9, 10, 11 (over 0.1 s squared),
+    against zero everywhere else; a jump of the whole body (transl) does not count in (L). With
+    frame 11 missing, frames 10 and 12 lack a neighbour and are not scored: D at frame 9 only."""
+    from scipy.spatial.transform import Rotation
+
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt, drop_frames=(11,) if gap else ())
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    turn = Rotation.from_euler("z", 90, degrees=True)
+    arrays["global_orient"][2, 10] = (turn * Rotation.from_rotvec(arrays["global_orient"][2, 10])).as_rotvec()  # track 12 = player 1
+    arrays["transl"][0, 5] += [0.3, 0.0, 0.0]  # track 7's whole body jumps in frame 5
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    code, out, err = _run(capsys, "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--json")
+    assert code == 0, err
+    local = gt["joints"][0, 10] - gt["joints"][0, 10, :1]  # player 1, frame 10, about the pelvis
+    jump = np.linalg.norm(turn.apply(local) - local, axis=-1).mean() / 0.1**2  # m/s^2 at frames 9 and 11
+    scored, total = (3 * (T - 5), jump) if gap else (3 * (T - 2), 4 * jump)  # the frames with both neighbours
+    assert abs(json.loads(out)["all"]["accel_err_l"] - total / scored) < 0.01 * total / scored
 
 
 def test_a_tracks_table_beside_the_bodies_breaks_down_by_points(truth, tmp_path, capsys):

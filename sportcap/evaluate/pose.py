@@ -22,7 +22,12 @@ Per matched player-frame, as in Sparkle and LiveHPS (millimetres, degrees):
   after the temporal step), which the SMPL body is solved from (`joints` in files from before it);
 - Ang Err: mean geodesic angle over the 24 local joint rotations (global orientation included);
 - heading: the ground-plane angle between where the body faces and where the player faces, and
-  the share of player-frames more than 90 degrees off (% facing flipped: front and back confused).
+  the share of player-frames more than 90 degrees off (% facing flipped: front and back confused);
+- Accel Err(L): jitter, as VIBE and TCMR define it, the mean over the joints of the difference
+  between the predicted and the true root-relative joints' accelerations (second differences
+  over the track's frames t - 1, t, t + 1 at their stamps), in m/s^2 (not per frame squared, so
+  logs of other rates compare); a frame scores it only when its track is scored on both
+  neighbouring frames. A seam between windows that disagree shows here, not in J Err.
 
 Identity: a track matched to a player may follow another for a while (an identity switch in
 contact); those frames are scored against the matched player, as a user of the track would see
@@ -62,8 +67,8 @@ DISTANCE_BINS_M = (0.0, 10.0, 20.0, 30.0, 50.0, np.inf)
 POINT_BINS = (0, 10, 25, 50, 100, 200, np.inf)
 HEADLINE_M = 30.0
 OCCLUDER_RADIUS_M = 0.4
-METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "heading_err", "heading_flip", "skeleton_j_err_l", "skeleton_j_err_g")
-_NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg",
+METRICS = ("j_err_l", "j_err_g", "v_err_l", "v_err_g", "ang_err", "accel_err_l", "heading_err", "heading_flip", "skeleton_j_err_l", "skeleton_j_err_g")
+_NAMES = {"j_err_l": "J Err(L) mm", "j_err_g": "J Err(G) mm", "v_err_l": "V Err(L) mm", "v_err_g": "V Err(G) mm", "ang_err": "Ang Err deg", "accel_err_l": "Accel Err(L) m/s²",
           "heading_err": "heading err deg", "heading_flip": "facing flipped %",
           "skeleton_j_err_l": "skeleton J Err(L) mm", "skeleton_j_err_g": "skeleton J Err(G) mm"}
 _GT_KEYS = ("betas", "global_orient", "body_pose", "transl", "timestamps_ns")
@@ -261,24 +266,33 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
 
 
 def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
-    """Per matched player-frame (n,) errors, mm and degrees."""
+    """Per matched player-frame (n,) errors, mm and degrees (Accel Err NaN where not scored)."""
     gi, gw = i[t], w[t]
     g_rot = np.concatenate([gt["global_orient"], gt["body_pose"]], -1).astype(np.float64)  # P T 72
     g_aa = slerp_rotvecs(g_rot[p, gi], g_rot[p, np.minimum(gi + 1, g_rot.shape[1] - 1)], gw)  # n x 72
     g_transl = (1 - gw)[:, None] * gt["transl"][p, gi] + gw[:, None] * gt["transl"][p, np.minimum(gi + 1, gt["transl"].shape[1] - 1)]
     p_aa = np.concatenate([pred["global_orient"][k, t], pred["body_pose"][k, t]], -1).astype(np.float64)
+    g_betas, p_betas, p_transl = gt["betas"][p], pred["betas"][k], pred["transl"][k, t]
+    stamps = pred["timestamps_ns"].astype(np.int64)[t] * 1e-9
+    # rows are each track's frames in order, so a frame's neighbours in time are the rows beside it
+    seam = (k[1:] != k[:-1]) | (t[1:] != t[:-1] + 1)
+    inner = np.zeros(len(k), bool)
+    inner[1:-1] = ~seam[:-1] & ~seam[1:]
     out = {m: [] for m in METRICS}
     for a in range(0, len(k), _CHUNK):
         s = slice(a, a + _CHUNK)
-        f = lambda x: torch.as_tensor(np.asarray(x, np.float32))  # noqa: E731
+        h = slice(max(a - 1, 0), min(a + _CHUNK + 1, len(k)))  # the chunk and a row either side, for Accel Err
+        c = slice(a - h.start, a - h.start + len(k[s]))  # the chunk's rows within h
+        f = lambda x: torch.as_tensor(np.asarray(x[h], np.float32))  # noqa: E731
         with torch.no_grad():
-            g = body(f(g_aa[s, :3]), f(g_aa[s, 3:]), f(gt["betas"][p[s]]), f(g_transl[s]))
-            q = body(f(p_aa[s, :3]), f(p_aa[s, 3:]), f(pred["betas"][k[s]]), f(pred["transl"][k[s], t[s]]))
+            g = body(f(g_aa[:, :3]), f(g_aa[:, 3:]), f(g_betas), f(g_transl))
+            q = body(f(p_aa[:, :3]), f(p_aa[:, 3:]), f(p_betas), f(p_transl))
             ang = rotation_angle_deg(torch.as_tensor(p_aa[s]), torch.as_tensor(g_aa[s])).reshape(-1, 24).mean(1)
             heading = heading_error_deg(batch_rodrigues(torch.as_tensor(p_aa[s, :3])), batch_rodrigues(torch.as_tensor(g_aa[s, :3]))).numpy()
-        gj, qj = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
+        gj_h, qj_h = g.joints.numpy().astype(np.float64), q.joints.numpy().astype(np.float64)
+        gj, qj = gj_h[c], qj_h[c]
         sj = pred["sparkle_joints" if "sparkle_joints" in pred else "joints"][k[s], t[s]].astype(np.float64)
-        gv, pv = g.vertices.numpy().astype(np.float64), q.vertices.numpy().astype(np.float64)
+        gv, pv = g.vertices.numpy()[c].astype(np.float64), q.vertices.numpy()[c].astype(np.float64)
         mm = lambda x: 1000 * np.linalg.norm(x, axis=-1).mean(-1)  # noqa: E731
         for name, pj in (("j_err", qj), ("skeleton_j_err", sj)):
             out[f"{name}_g"].append(mm(pj - gj))
@@ -286,14 +300,35 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
         out["v_err_g"].append(mm(pv - gv))
         out["v_err_l"].append(mm((pv - qj[:, :1]) - (gv - gj[:, :1])))
         out["ang_err"].append(ang.numpy())
+        acc = _accel(qj_h, stamps[h]) - _accel(gj_h, stamps[h])
+        out["accel_err_l"].append(np.where(inner[s], np.linalg.norm(acc[c], axis=-1).mean(-1), np.nan))
         out["heading_err"].append(heading)
         out["heading_flip"].append(100.0 * (heading > 90))
     return {m: np.concatenate(v) for m, v in out.items()}
 
 
+def _accel(joints: np.ndarray, stamps_s: np.ndarray) -> np.ndarray:
+    """m x 24 x 3 joints (metres) of consecutive rows at stamps_s (m,) seconds -> m x 24 x 3
+    accelerations (m/s^2) of the root-relative joints by the second difference of rows r - 1, r,
+    r + 1 at their stamps (the first and last rows 0, for the caller to mask)."""
+    j = joints - joints[:, :1]
+    out = np.zeros_like(j)
+    if len(j) < 3:
+        return out
+    dt = np.diff(stamps_s)[:, None, None]  # (m - 1) x 1 x 1
+    out[1:-1] = 2 * ((j[2:] - j[1:-1]) / dt[1:] - (j[1:-1] - j[:-2]) / dt[:-1]) / (dt[1:] + dt[:-1])
+    return out
+
+
 def _summary(errors: dict[str, np.ndarray], sel: np.ndarray) -> dict:
+    """Means over the selected player-frames (a metric's NaN rows, which it does not score, left out)."""
     n = int(sel.sum())
-    return {"n": n, **{m: round(float(errors[m][sel].mean()), 2) if n else None for m in METRICS}}
+    out = {"n": n}
+    for m in METRICS:
+        v = errors[m][sel]
+        v = v[np.isfinite(v)]
+        out[m] = round(float(v.mean()), 2) if len(v) else None
+    return out
 
 
 def format_table(s: dict) -> str:
