@@ -132,7 +132,7 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     return rows
 
 
-PIPELINE_BASELINES = ("main-thread", "system-allocator")
+PIPELINE_BASELINES = ("main-thread", "system-allocator", "config:NAME")
 
 
 def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: int = 201, repeats: int = 5,
@@ -142,11 +142,13 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     machine's drifts fall on both. Baselines: "main-thread", the same config reading the log in the
     main thread (`ingest.read_ahead: 0`), both run in this process; "system-allocator", the same
     config in a child process each, with freed memory kept for reuse (sportcap.allocator, what the
-    CLI does) against the C library's allocator as it is (SPORTCAP_ALLOCATOR=system). Prints each
-    run's frames/s and per-stage ms, the medians and their ratio, the median of each pair's ratio
-    (a run against the baseline run after it), and whether every run gave the same tracks.csv and
-    bodies.npz bytes. The session is simulated once into workdir and reused while the simulator's
-    version is the same."""
+    CLI does) against the C library's allocator as it is (SPORTCAP_ALLOCATOR=system);
+    "config:NAME", another pipeline config (a name in configs/pipeline or a YAML), both run in
+    this process. Prints each run's frames/s and per-stage ms, the medians and their ratio, the
+    median of each pair's ratio (a run against the baseline run after it), and whether every run
+    of a variant gave the same tracks.csv and bodies.npz bytes as its first (and, but for a
+    config baseline, as the other variant's). The session is simulated once into workdir and
+    reused while the simulator's version is the same."""
     import dataclasses
     import json
     import os
@@ -159,7 +161,7 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     from sportcap.process import PipelineConfig, process
     from sportcap.sim.session import SimConfig, is_current, simulate
 
-    if baseline not in PIPELINE_BASELINES:
+    if baseline not in PIPELINE_BASELINES[:2] and not baseline.startswith("config:"):
         raise ValueError(f"bench pipeline: unknown baseline {baseline!r} (known: {', '.join(PIPELINE_BASELINES)})")
     torch.set_num_threads(threads)
     session = Path(workdir) / f"open-{players}p-{duration_s:g}s-seed{seed}-val"
@@ -183,28 +185,38 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
         return run
 
     # the variant first, its baseline second: each returns the run's summary
-    variants = ({"read ahead": in_process(cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead)),
-                 "main thread": in_process(dataclasses.replace(cfg, read_ahead=0))}
-                if baseline == "main-thread" else {"kept memory": in_child("keep"), "system": in_child("system")})
+    if baseline == "main-thread":
+        variants = {"read ahead": in_process(cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead)),
+                    "main thread": in_process(dataclasses.replace(cfg, read_ahead=0))}
+    elif baseline == "system-allocator":
+        variants = {"kept memory": in_child("keep"), "system": in_child("system")}
+    else:
+        other = baseline.removeprefix("config:")
+        variants = {Path(config or "default").stem: in_process(cfg), Path(other).stem: in_process(PipelineConfig.load(other))}
+        if len(variants) < 2:
+            raise ValueError(f"bench pipeline: the config and its baseline {other!r} have the same name")
     rows, outputs = [], []
     print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), baseline {baseline}, alternated {repeats} times")
     print(f"{'variant':>12s} {'run':>4s} {'frames/s':>9s}  ms a frame")
+    names = list(variants)
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
             for name, run in variants.items():
                 out = Path(tmp) / name.replace(" ", "_")
                 s = run(out)
-                outputs.append({f: (out / f).read_bytes() for f in ("tracks.csv", "bodies.npz") if (out / f).exists()})
+                outputs.append((name, {f: (out / f).read_bytes() for f in ("tracks.csv", "bodies.npz") if (out / f).exists()}))
                 rows.append({"variant": name, "run": i, "frames_per_s": s["frames_per_s"], "per_stage_ms": s["per_stage_ms"]})
                 stages = ", ".join(f"{k} {v:.1f}" for k, v in s["per_stage_ms"].items())
                 print(f"{name:>12s} {i:4d} {s['frames_per_s']:9.2f}  {stages}")
     med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in variants}
-    same = all(o == outputs[0] for o in outputs)  # every run of both variants
+    first = {n: next(o for m, o in outputs if m == n) for n in names}
+    same = all(o == first[n] for n, o in outputs) and (baseline.startswith("config:") or first[names[0]] == first[names[1]])
     # each run against the baseline run right after it: the machine's slow drifts cancel in a pair
     paired = float(np.median([a["frames_per_s"] / b["frames_per_s"] for a, b in zip(rows[::2], rows[1::2])]))
-    a, b = variants
+    a, b = names
     print(f"median frames/s: {a} {med[a]:.2f}, {b} {med[b]:.2f} (ratio {med[a] / med[b]:.3f}); "
-          f"median of the paired ratios {paired:.3f}; outputs {'byte-identical' if same else 'DIFFER'}")
+          f"median of the paired ratios {paired:.3f}; outputs {'byte-identical' if same else 'DIFFER'}"
+          f"{' (each config against its own first run)' if baseline.startswith('config:') else ''}")
     return rows
 
 

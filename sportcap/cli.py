@@ -349,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     bf.add_argument("--repeats", type=int, default=3, help="timed runs per setting, the median reported (default 3)")
     bf.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     bf.set_defaults(func=_bench_fit)
-    bl = b.add_parser("pipeline", help="sportcap process against a baseline (the log read in the main thread, or the system allocator), alternated")
+    bl = b.add_parser("pipeline", help="sportcap process against a baseline (the log read in the main thread, the system allocator, or another config), alternated")
     bl.add_argument("--workdir", default="out/bench", type=Path, help="where the session is simulated once and reused (default out/bench)")
     bl.add_argument("--players", type=int, default=22, help="players (default 22)")
     bl.add_argument("--duration", type=float, default=10.0, help="seconds of play (default 10)")
@@ -357,9 +357,10 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--repeats", type=int, default=5, help="runs of each variant, alternated (default 5)")
     bl.add_argument("--config", default=None, help="pipeline config, a name in configs/pipeline or a YAML (default: default)")
     bl.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
-    bl.add_argument("--baseline", choices=PIPELINE_BASELINES, default="main-thread",
+    bl.add_argument("--baseline", default="main-thread", metavar="|".join(PIPELINE_BASELINES),
                     help="main-thread: reading the log in the main thread, in this process (default); "
-                         "system-allocator: the C library's allocator as it is, each run in a child process")
+                         "system-allocator: the C library's allocator as it is, each run in a child process; "
+                         "config:NAME: another pipeline config (a name in configs/pipeline or a YAML), in this process")
     bl.set_defaults(func=_bench_pipeline)
     bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
     bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")

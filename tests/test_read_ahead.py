@@ -73,3 +73,15 @@ def test_bench_pipeline_alternates_the_two_readers_and_compares_their_outputs(tm
     assert all(r["frames_per_s"] > 0 and set(r["per_stage_ms"]) >= {"ingest", "pose"} for r in rows)
     out = capsys.readouterr().out
     assert "median of the paired ratios" in out and "outputs byte-identical" in out
+
+
+def test_bench_pipeline_against_another_config(tmp_path, capsys):
+    from sportcap.bench import bench_pipeline
+
+    cfg = tmp_path / "no_mirror.yaml"
+    cfg.write_text("pose: {mirror: false}\noutputs: {rrd: false, result_mcap: false}\n")
+    rows = bench_pipeline(tmp_path, players=3, duration_s=1.0, seed=5, repeats=1, config=str(cfg), threads=1, baseline="config:default")
+    assert [r["variant"] for r in rows] == ["no_mirror", "default"]
+    assert "outputs byte-identical (each config against its own first run)" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="unknown baseline 'nope'"):
+        bench_pipeline(tmp_path, players=3, duration_s=1.0, seed=5, repeats=1, baseline="nope")
