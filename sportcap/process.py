@@ -45,7 +45,7 @@ class PoseConfig:
 
     enabled: bool = True
     checkpoint: str | None = None
-    stride: int = 0
+    stride: int = 8
     max_points: int = 256
     temporal: bool = True
     accel_weight: float = 0.1

@@ -144,21 +144,38 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
     r = _process(session / "session.mcap", tmp_path, "--checkpoint", str(tiny_checkpoint), "--config", "fit")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["pose"]["fit"]["iterations"] == 5 and summary["pose"]["fit"]["points"] == 64
+    assert summary["pose"]["fit"]["iterations"] == 5 and summary["pose"]["fit"]["points"] == 64 and summary["pose"]["stride"] == 4
     bodies = read_bodies(tmp_path / "bodies.npz")
     present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
     assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()
+
+
+def test_default_config_holds_the_detector_and_tracker_sections_it_documents():
+    """default.yaml merges detector.yaml's and tracker.yaml's sections, comments and all (a
+    regression: an edit of its pose section once cut them off, which the defaults could not show)."""
+    import yaml
+
+    from sportcap.sim.config import find_config
+
+    default = yaml.safe_load(find_config("pipeline", "default").read_text())
+    for name in ("detector", "tracker"):
+        assert default[name] == yaml.safe_load(find_config("pipeline", name).read_text())[name], name
 
 
 def test_pose_fit_is_a_validated_config_section(tmp_path):
     from sportcap.process import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
-    assert PipelineConfig.load(None).pose.fit.iterations == 0  # off by default: it costs more than the network
-    cfg.write_text("pose:\n  fit:\n    iterations: 2\n    sigma_m: 0.05\n")
+    default = PipelineConfig.load(None)
+    assert default == PipelineConfig()  # default.yaml and the code's defaults agree (fit.yaml's keys are laid on the code's)
+    assert default.pose.fit.iterations == 5 and default.pose.stride == 8  # on by default, each frame in one window
+    cfg.write_text("pose:\n  fit:\n    sigma_m: 0.05\n")
     fit = PipelineConfig.load(cfg).pose.fit
-    assert (fit.iterations, fit.sigma_m, fit.points) == (2, 0.05, 64)
-    assert PipelineConfig.load("fit").pose.fit.iterations > 0  # the shipped preset
+    assert (fit.iterations, fit.sigma_m, fit.points) == (5, 0.05, 64)  # the keys not given keep the default's
+    cfg.write_text("pose:\n  fit:\n    iterations: 0\n")
+    assert PipelineConfig.load(cfg).pose.fit.iterations == 0
+    preset = PipelineConfig.load("fit")
+    assert preset.pose.stride == 0 and preset.pose.fit == default.pose.fit  # the preset: two windows a frame, fitted
     assert not PipelineConfig.load(None).pose.bf16
     cfg.write_text("pose:\n  bf16: yes please\n")
     with pytest.raises(ValueError, match="pose.bf16"):

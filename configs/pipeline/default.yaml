@@ -25,8 +25,11 @@ pose:
   # checkpoint: path/to/sparkle.pt   # default sportcap/sparkle/assets/sparkle_cpu.pt
   enabled: true
   # Frames between network windows (0: half the checkpoint's window), so each frame is in
-  # window / stride windows; frames leave the stage up to a window later.
-  stride: 0
+  # window / stride windows; frames leave the stage up to a window later. 8, the shipped
+  # checkpoint's window: each frame in one window, so the network and the fit run once a frame
+  # (stride 0 / 4, each frame in two windows, blended: smoother, 13 % less jitter, but with the fit
+  # about half the frame rate; `--config fit`). A checkpoint with another window needs its own.
+  stride: 8
   # A frame's body: the mean of the windows it is in, weighted by its place in each (the middle
   # counts most; rotations by their chordal mean). false: the window it is most central in.
   blend: true
@@ -44,12 +47,32 @@ pose:
   # bfloat16 instructions (AVX512-BF16, AMX) the pose stage takes a fifth less time for the same
   # bodies to 0.1 mm (README, Body capture); on one without them it is slower, so it is off.
   bf16: false
-  # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): off
-  # here, as it adds about half the network's time and the default is already near the 5
-  # frames/s budget; `--config fit` (configs/pipeline/fit.yaml) turns it on and documents each
-  # setting.
+  # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): with it
+  # J Err(L) 4-6 mm and J Err(G) 10-16 mm lower on the held-out sessions, at stride 8 faster than
+  # the network alone at stride 4 (README, Body capture; docs/body_fit.md says how each setting
+  # was chosen). iterations: 0 turns it off.
   fit:
-    iterations: 0
+    # Gauss-Newton iterations per window (0: no fit), and iterations between searches for each
+    # point's vertex.
+    iterations: 5
+    refresh: 1
+    # Temporal basis functions of each correction over the window: polynomials of degree below
+    # this (the window's 8 or more: a correction per frame, a solve six times the size).
+    basis: 5
+    # Geman-McClure scale: a point this far from the body counts half, a far one at most 1.
+    sigma_m: 0.08
+    # Weight of the point-to-point distance beside the point-to-plane one.
+    tangent_weight: 0.1
+    # Deviation from the network's rotation (radians) / pelvis (metres) that costs as much as
+    # two points at sigma_m.
+    prior_rad: 0.5
+    prior_m: 0.1
+    # Weight of the corrections' squared accelerations over the window, relative to the prior.
+    accel_weight: 4.0
+    # Body vertices fitted (farthest point sampled on the template) and points per player and
+    # frame (farthest point sampled beyond).
+    vertices: 512
+    points: 64
 detector:
   # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
   z_min_m: -0.3

@@ -41,7 +41,7 @@ from sportcap.sparkle.points import farthest_point_sample, gather_points
 
 @dataclass(frozen=True)
 class FitConfig:
-    """iterations: Gauss-Newton iterations (0: no fit; configs/pipeline/fit.yaml turns it on);
+    """iterations: Gauss-Newton iterations (0: no fit);
     refresh: iterations between searches for every point's vertex (the first iteration searches,
     the others in between keep each point's vertex); basis: temporal basis functions of each
     correction over the window (polynomials of degree below it; the window's length or more: one
@@ -51,10 +51,9 @@ class FitConfig:
     vertices: body vertices fitted (farthest point sampled on the template); points: points per
     person and frame fitted (farthest point sampled beyond: the cost grows with the batch's
     largest count, and a near player's 200 points say little more about his pose than 64 spread
-    over him). The defaults other than iterations are those chosen on the seed-201 session
-    (docs/body_fit.md)."""
+    over him). The defaults are those chosen on the seed-201 session (docs/body_fit.md)."""
 
-    iterations: int = 0
+    iterations: int = 5
     refresh: int = 1
     basis: int = 5
     sigma_m: float = 0.08
