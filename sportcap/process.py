@@ -52,6 +52,7 @@ class PoseConfig:
     mirror: bool = True
     blend: bool = True
     bf16: bool = False
+    seam_weight: float = 0.25
     fit: FitConfig = field(default_factory=FitConfig)
 
     @property
@@ -65,7 +66,7 @@ _POSE_SCHEMA = {
     "enabled": Optional(bool), "checkpoint": Optional(str), "stride": Optional(Number(0, 1000, integer=True)),
     "max_points": Optional(Number(1, 100_000, integer=True)), "temporal": Optional(bool),
     "accel_weight": Optional(Number(0.0, 1e6)), "mirror": Optional(bool),
-    "blend": Optional(bool), "bf16": Optional(bool),
+    "blend": Optional(bool), "bf16": Optional(bool), "seam_weight": Optional(Number(0.0, 1e6)),
     "fit": Optional({
         "iterations": Optional(Number(0, 1000, integer=True)), "refresh": Optional(Number(1, 1000, integer=True)), "basis": Optional(Number(1, 1000, integer=True)),
         "sigma_m": Optional(Number(1e-4, 1.0)), "tangent_weight": Optional(Number(0.0, 1e3)),
@@ -172,10 +173,11 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             from sportcap.body.model import load_body_model
 
             body_model = load_body_model()
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit, pc.bf16), body_model)
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit, pc.bf16, pc.seam_weight), body_model)
         pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
                      "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend,
-                     "bf16": pc.bf16, "fit": dataclasses.asdict(pc.fit)}
+                     "bf16": pc.bf16, "seam_weight": pc.seam_weight, "seam_frames": capture.config.seam_half,
+                     "fit": dataclasses.asdict(pc.fit)}
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
     if capture is not None and config.pose.bf16 and not cpu_has_bf16():

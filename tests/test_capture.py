@@ -16,7 +16,7 @@ from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
 from sportcap.sparkle.estimate import FLIP_WORLD, estimate, unmirror
 from sportcap.sparkle.model import ModelConfig, Sparkle
-from sportcap.sparkle.temporal import bone_lengths, smooth
+from sportcap.sparkle.temporal import bone_lengths, seam_smoother, smooth
 
 SMALL = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)
 
@@ -261,6 +261,50 @@ def test_the_direct_baseline_captures_through_the_same_pipeline(body):
         posed = body(*(torch.from_numpy(np.asarray(x, np.float32)) for x in (b.global_orient, b.body_pose, b.betas, b.transl)))
     # one shape per track (a running mean) moves transl, not the pose: the pelvis stays put
     assert np.allclose(posed.joints[:, 0].numpy(), r.skeletons[:, 0], atol=1e-4)
+
+
+def test_the_seam_smoother_keeps_steady_motion_and_spreads_a_jump():
+    for half in (1, 3):
+        M = seam_smoother(half, 0.25)  # 2 fixed, 2 half moved, 2 fixed
+        F, s = 2 * half + 4, half + 2  # the seam between frames s - 1 and s
+        assert M.shape == (F, F) and np.array_equal(M[[0, 1, F - 2, F - 1]], np.eye(F)[[0, 1, F - 2, F - 1]])
+        t = np.arange(float(F))
+        for steady in (np.ones(F), t, 0.3 * t**2 - t):  # constant acceleration: nothing to smooth
+            assert np.allclose(M @ steady, steady)
+        jump = 0.1 * t**2 + (t >= s)  # a step of 1 on steady motion
+        out = M @ jump - 0.1 * t**2
+        assert np.allclose(out + out[::-1], 1)  # symmetric about the seam
+        assert 0 < out[s] - out[s - 1] < 1  # the step shrinks...
+        assert np.abs(np.diff(M @ jump, 2)).max() < np.abs(np.diff(jump, 2)).max()  # ...and so does the largest acceleration
+    # the weight says how hard: the minimiser of weight * |y''|^2 + |c|^2, checked against a generic solver
+    from scipy.optimize import minimize
+
+    y = np.random.default_rng(0).normal(size=10)
+    cost = lambda c: 4.0 * np.sum(np.diff(np.r_[y[:2], y[2:8] + c, y[8:]], 2) ** 2) + np.sum(c**2)  # noqa: E731
+    c = minimize(cost, np.zeros(6), tol=1e-12).x
+    assert np.allclose(seam_smoother(3, 4.0) @ y, np.r_[y[:2], y[2:8] + c, y[8:]], atol=1e-5)
+
+
+def test_capture_smooths_the_seams_between_windows_and_nothing_else(model, body):
+    """Stride = window: each frame's body from one window. seam_weight moves the frames about each
+    seam (8 and 16: frames 5-10 and 13-18) of the tracks in every frame about it (track 1, seen
+    throughout); the rest, and every frame of tracks 2 and 3 (born or gone near a seam), are as
+    without it, and a frame leaves once the next window has run."""
+    plain_cfg = CaptureConfig(window=8, stride=8, temporal=False)
+    plain, _, _ = _run(model, plain_cfg, _frames(), body)
+    smooth_cfg = dataclasses.replace(plain_cfg, seam_weight=0.25)
+    assert smooth_cfg.seam_half == 3 and CaptureConfig(window=8, seam_weight=0.25).seam_half == 0  # blended: no seams
+    out, pending, cap = _run(model, smooth_cfg, _frames(), body)
+    assert [r.frame for r in out] == list(range(21)) and pending <= 16
+    moved = set(range(5, 11)) | set(range(13, 19))
+    # the pose and the pelvis (a frame's shape is its track's running mean when it leaves, a window later)
+    pose = lambda b, row: np.r_[b.global_orient[row], b.body_pose[row], b.transl[row] + cap.pelvis_dirs @ b.betas[row]]  # noqa: E731
+    for a, b in zip(plain, out):
+        for row, tid in enumerate(a.track_ids.tolist()):
+            same = np.allclose(pose(a.bodies, row), pose(b.bodies, row), atol=1e-5)
+            assert same == (tid != 1 or a.frame not in moved), (a.frame, tid)
+    accel = lambda frames: np.abs(np.diff(np.stack([r.skeletons[0] for r in frames[3:19]]), 2, axis=0)).sum()  # noqa: E731
+    assert accel(out) < 0.8 * accel(plain)  # track 1 about both seams
 
 
 def _rot(aa):

@@ -50,6 +50,7 @@ def test_process_writes_every_output_and_tracks_the_players(session, tiny_checkp
     assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export", "read_ahead"}
     assert summary["per_stage_ms"]["read_ahead"] > 0  # read in its thread by default
     assert summary["pose"]["checkpoint"] == str(tiny_checkpoint) and summary["pose"]["meta"] == {"window": 8}
+    assert summary["pose"]["stride"] == 8 and summary["pose"]["seam_frames"] == 3  # the default: one window a frame, seams smoothed
     # bodies.npz: a row per track of tracks.csv, a column per frame, NaN where the track was not reported
     bodies, rows = read_bodies(tmp_path / "bodies.npz"), read_tracks_csv(tmp_path / "tracks.csv")
     assert bodies["track_ids"].tolist() == sorted(set(rows["track_id"].tolist()))
@@ -145,6 +146,7 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["pose"]["fit"]["iterations"] == 5 and summary["pose"]["fit"]["points"] == 64 and summary["pose"]["stride"] == 4
+    assert summary["pose"]["seam_frames"] == 0  # blended: no seams
     bodies = read_bodies(tmp_path / "bodies.npz")
     present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
     assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()
@@ -179,6 +181,10 @@ def test_pose_fit_is_a_validated_config_section(tmp_path):
     assert not PipelineConfig.load(None).pose.bf16
     cfg.write_text("pose:\n  bf16: yes please\n")
     with pytest.raises(ValueError, match="pose.bf16"):
+        PipelineConfig.load(cfg)
+    assert default.pose.seam_weight == 0.25
+    cfg.write_text("pose:\n  seam_weight: -1\n")
+    with pytest.raises(ValueError, match="pose.seam_weight"):
         PipelineConfig.load(cfg)
     cfg.write_text("pose:\n  fit:\n    iteration: 2\n")
     with pytest.raises(ValueError) as e:

@@ -26,13 +26,20 @@ pose:
   enabled: true
   # Frames between network windows (0: half the checkpoint's window), so each frame is in
   # window / stride windows; frames leave the stage up to a window later. 8, the shipped
-  # checkpoint's window: each frame in one window, so the network and the fit run once a frame
-  # (stride 0 / 4, each frame in two windows, blended: smoother, 13 % less jitter, but with the fit
-  # about half the frame rate; `--config fit`). A checkpoint with another window needs its own.
+  # checkpoint's window: each frame in one window, so the network and the fit run once a frame,
+  # and seam_weight smooths the seams between windows (stride 0 / 4, each frame in two windows,
+  # blended: with the fit about half the frame rate for 1 mm; `--config fit`). A checkpoint with
+  # another window needs its own.
   stride: 8
   # A frame's body: the mean of the windows it is in, weighted by its place in each (the middle
   # counts most; rotations by their chordal mean). false: the window it is most central in.
   blend: true
+  # Where each frame's body comes from one window (the stride 8 here, or blend: false), the frames
+  # about each seam between two windows are smoothed: 3 each side move, minimising this weight x
+  # their squared accelerations + their squared moves (sparkle.temporal.seam_smoother). 0.25 was
+  # chosen on the seed-201 session: J Err(L) 2-3 mm lower and Accel Err(L) a third lower on the
+  # three held-out sessions (docs/body_fit.md); frames then leave a window later. 0: not smoothed.
+  seam_weight: 0.25
   # Points per track and frame given to the network (farthest point sampled beyond).
   max_points: 256
   # The temporal step after the network: each window's joints smoothed (acceleration weight, in

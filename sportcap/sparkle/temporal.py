@@ -7,6 +7,9 @@ its lengths): from the pelvis outwards, each joint moves to the nearest point at
 its already placed parent. Joints
 the network could not see (confidence near 0) follow from their neighbours in time.
 
+`seam_smoother` is the same kind of problem on the emitted bodies, across the seam between two
+windows that do not overlap: the pipeline's default runs each frame through one window only.
+
 Shapes: ... = any leading batch (people), T = window frames, J = 24 joints, 23 bones.
 """
 
@@ -64,3 +67,29 @@ def smooth(joints: np.ndarray, confidence: np.ndarray, accel_weight: float = 0.5
         unit = np.where(n > 1e-9, v / np.maximum(n, 1e-9), [0.0, 0.0, 1.0])
         out[..., c, :] = out[..., p, :] + lengths[..., None, b, None] * unit
     return out
+
+
+
+
+def seam_smoother(half: int, weight: float) -> np.ndarray:
+    """The linear map that smooths the frames about a seam between two windows, where each frame's
+    body came from one window and the two windows' bodies disagree.
+
+    The frames are 2 + 2 half + 2 in a row, the seam in the middle: the two at each end stay as
+    they are, and the 2 half between move by c, minimising weight * sum |(y + c)''|^2 + sum |c|^2
+    (the second differences over all the frames, in units per frame squared, and the moves), a
+    ridge-regularised smoothing spline that meets the fixed ends smoothly. Steady motion (constant
+    acceleration) is left as it is: its second differences are equal, and each moved frame's
+    column of them sums to 0.
+    Returns M, F x F (F = 2 half + 4): smoothed = M @ y along the frame axis (any trailing shape).
+    """
+    F = 2 * half + 4
+    d = np.zeros((F - 2, F))
+    d[np.arange(F - 2), np.arange(F - 2)] = 1.0
+    d[np.arange(F - 2), np.arange(1, F - 1)] = -2.0
+    d[np.arange(F - 2), np.arange(2, F)] = 1.0
+    moved = d[:, 2:-2]  # the second differences' columns of the frames that move
+    c = -np.linalg.solve(weight * moved.T @ moved + np.eye(2 * half), weight * moved.T @ d)  # 2 half x F
+    M = np.eye(F)
+    M[2:-2] += c
+    return M
