@@ -285,6 +285,23 @@ def test_the_seam_smoother_keeps_steady_motion_and_spreads_a_jump():
     assert np.allclose(seam_smoother(3, 4.0) @ y, np.r_[y[:2], y[2:8] + c, y[8:]], atol=1e-5)
 
 
+def test_a_turn_through_180_degrees_is_smoothed_as_one_turn():
+    """Regression: the rotation vectors about the frame before the seam (angles in [0, 180]) jumped
+    from about +180 to -180 degrees where a player turned through it, and the smoother averaged
+    the two; unwrapped, a steady spin (40 degrees a frame, 200 from the reference at the end) is
+    left as it is."""
+    from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, unwrap_rotation_vectors
+
+    R = torch.from_numpy(Rotation.from_euler("z", np.radians(40.0 * np.arange(10))[:, None]).as_matrix())[None, :, None]  # 1 x 10 x 1 x 3 x 3
+    ref = R[:, 4:5]
+    y = matrix_to_axis_angle(ref.transpose(-1, -2) @ R)
+    M = torch.from_numpy(seam_smoother(3, 0.25))
+    back = lambda v: ref @ batch_rodrigues(torch.einsum("gf,nfjc->ngjc", M, v).reshape(-1, 3)).reshape(R.shape)  # noqa: E731
+    assert torch.allclose(back(unwrap_rotation_vectors(y, 4)), R, atol=1e-9)
+    assert not torch.allclose(back(y), R, atol=0.1)
+    assert torch.allclose(unwrap_rotation_vectors(y[:, :8], 4), y[:, :8])  # within 180 degrees: nothing to unwrap
+
+
 def test_capture_smooths_the_seams_between_windows_and_nothing_else(model, body):
     """Stride = window: each frame's body from one window. seam_weight moves the frames about each
     seam (8 and 16: frames 5-10 and 13-18) of the tracks in every frame about it (track 1, seen

@@ -144,6 +144,30 @@ def rotation_mean(R_a: torch.Tensor, R_b: torch.Tensor) -> torch.Tensor:
     return nearest_rotation(R_a + R_b)
 
 
+def unwrap_rotation_vectors(v: torch.Tensor, start: int) -> torch.Tensor:
+    """A sequence of rotation vectors made continuous through 180 degrees.
+
+    matrix_to_axis_angle gives angles in [0, pi], so a rotation turning through pi jumps from
+    about pi n to about -pi n. Walking outwards from frame `start`, each vector is replaced by the
+    other vector of the same rotation, v (1 - 2 pi / |v|), where that is nearer its neighbour
+    towards `start` (the same rotations, now without the jump, for smoothing as vectors).
+
+    Args:
+        v: B x F x ... x 3 rotation vectors, frames along dim 1.
+    Returns:
+        B x F x ... x 3.
+    """
+    out = v.clone()
+    order = [(t, t - 1) for t in range(start + 1, v.shape[1])] + [(t, t + 1) for t in range(start - 1, -1, -1)]
+    for t, prev in order:
+        x = out[:, t]
+        angle = x.norm(dim=-1, keepdim=True)
+        other = x * (1 - 2 * torch.pi / angle.clamp_min(1e-12))
+        nearer = ((other - out[:, prev]).norm(dim=-1, keepdim=True) < (x - out[:, prev]).norm(dim=-1, keepdim=True)) & (angle > 1e-6)
+        out[:, t] = torch.where(nearer, other, x)
+    return out
+
+
 def blend_shapes(betas: torch.Tensor, shape_disps: torch.Tensor) -> torch.Tensor:
     """Shape displacements.
 

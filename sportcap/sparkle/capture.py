@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, nearest_rotation
+from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, nearest_rotation, unwrap_rotation_vectors
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
@@ -209,7 +209,8 @@ class Capture:
     def _smooth_seam(self, frames: list[dict[int, dict[str, np.ndarray]]]) -> None:
         """Smooth the rotations and pelvis of the tracks in all of the 2h + 4 frames about a seam
         (each frame's window sums; sparkle.temporal.seam_smoother), in place: each rotation as the
-        rotation vector from its joint's rotation in the last frame before the seam."""
+        rotation vector from its joint's rotation in the last frame before the seam, unwrapped so
+        that a turn through 180 degrees within the frames stays one turn."""
         ids = sorted(set.intersection(*(set(f) for f in frames)))
         if not ids:
             return
@@ -219,7 +220,8 @@ class Capture:
         R = nearest_rotation(torch.from_numpy(np.stack([[f[t]["R"] for f in frames] for t in ids])))  # n x F x 24 x 3 x 3
         rest = torch.from_numpy(np.stack([[f[t]["rest"] for f in frames] for t in ids]) / w[..., None])  # n x F x 3
         ref = R[:, h + 1 : h + 2]
-        y = torch.einsum("gf,nfjc->ngjc", M, matrix_to_axis_angle(ref.transpose(-1, -2) @ R))  # n x F x 24 x 3
+        y = unwrap_rotation_vectors(matrix_to_axis_angle(ref.transpose(-1, -2) @ R), h + 1)  # n x F x 24 x 3
+        y = torch.einsum("gf,nfjc->ngjc", M, y)
         R = (ref @ batch_rodrigues(y.reshape(-1, 3)).reshape(R.shape)).numpy()
         rest = torch.einsum("gf,nfc->ngc", M, rest).numpy()
         for k, t in enumerate(ids):
