@@ -311,6 +311,7 @@ def test_capture_smooths_the_seams_between_windows_and_nothing_else(model, body)
     plain, _, _ = _run(model, plain_cfg, _frames(), body)
     smooth_cfg = dataclasses.replace(plain_cfg, seam_weight=0.25)
     assert smooth_cfg.seam_half == 3 and CaptureConfig(window=8, seam_weight=0.25).seam_half == 0  # blended: no seams
+    assert CaptureConfig(window=1, stride=1, seam_weight=0.25).seam_half == 0  # a one-frame window: nothing between seams
     out, pending, cap = _run(model, smooth_cfg, _frames(), body)
     assert [r.frame for r in out] == list(range(21)) and pending <= 16
     moved = set(range(5, 11)) | set(range(13, 19))

@@ -89,7 +89,7 @@ class CaptureConfig:
         """Frames smoothed on each side of a seam (0: none): as many as leave two of each block
         between one seam's frames and the next's, where a block's frames come from one window."""
         seams = self.seam_weight > 0 and (not self.blend or self.step >= self.window)
-        return (self.step - 2) // 2 if seams else 0
+        return max(0, (self.step - 2) // 2) if seams else 0  # steps under 4: too short to smooth
 
 
 def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_track: np.ndarray,
