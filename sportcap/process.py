@@ -1,9 +1,10 @@
 """`sportcap process`: a recorded multi-LiDAR log to tracks, bodies, tables, a rerun recording and a Foxglove MCAP.
 
 ingest (frames) -> detect (player candidates) -> track (identities) -> pose (Sparkle per track,
-sportcap.sparkle.capture) -> export (writers), one frame at a time, so memory stays flat however
-long the log. The pose stage holds frames back until their window is complete (a few frames), so
-the writers see every frame a little later, in order.
+sportcap.sparkle.capture, smoothed over time by sportcap.sparkle.smooth) -> export (writers), one
+frame at a time, so memory stays flat however long the log. The pose stage holds frames back
+until their window is complete and the seam after them smoothed (up to two windows), so the
+writers see every frame a little later, in order.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from sportcap.ingest.read_ahead import ReadAhead
 from sportcap.sim.config import Number, Optional, find_config, validate
 from sportcap.sim.venue import load_venue
 from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
+from sportcap.sparkle.smooth import Smoother
 from sportcap.sparkle.estimate import cpu_has_bf16
 from sportcap.sparkle.fit import FitConfig
 from sportcap.track import Tracker, TrackerConfig
@@ -164,19 +166,19 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
     from tqdm import tqdm
 
     log, out = Path(log), Path(out)
-    capture = pose_info = body_model = None
+    capture = smoother = pose_info = body_model = None
     if config.pose.enabled:
         model, meta = load_pose_model(config.pose)
         pc = config.pose
         fit = pc.fit if pc.fit.iterations else None
-        if config.meshes or fit is not None:
-            from sportcap.body.model import load_body_model
+        from sportcap.body.model import load_body_model
 
-            body_model = load_body_model()
-        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit, pc.bf16, pc.seam_weight), body_model)
+        body_model = load_body_model()  # the skeletons', the smoother's, the fit's and the meshes'
+        capture = Capture(model, CaptureConfig(meta["window"], pc.stride, pc.max_points, pc.temporal, pc.accel_weight, pc.mirror, pc.blend, fit, pc.bf16), body_model)
+        smoother = Smoother(meta["window"], pc.seam_weight, body_model)
         pose_info = {"checkpoint": str(pc.checkpoint_path), "meta": meta, "window": meta["window"],
                      "stride": capture.config.step, "temporal": pc.temporal, "mirror": pc.mirror, "blend": pc.blend,
-                     "bf16": pc.bf16, "seam_weight": pc.seam_weight, "seam_frames": capture.config.seam_half,
+                     "bf16": pc.bf16, "seam_weight": pc.seam_weight, "seam_frames": smoother.half,
                      "fit": dataclasses.asdict(pc.fit)}
     out.mkdir(parents=True, exist_ok=True)
     warnings: list[str] = []
@@ -227,7 +229,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
                 times = np.concatenate([s.time_ns for s in frame.scans])[det.moving_index] if frame.scans else np.zeros(0, np.int64)
                 at = np.array([poses[s.sensor].translation[:2] for s in frame.scans]).reshape(-1, 2)
                 points = track_points(frame.observed_ns, times, det.moving_points, result.point_track, tracks, at[det.moving_scan])
-                done = capture.push(result, points)
+                done = [f for d in capture.push(result, points) for f in smoother.push(d)]
             else:
                 done = [result]
             t4 = time.perf_counter()
@@ -245,7 +247,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             t0 = time.perf_counter()
         if capture is not None:
             t3 = time.perf_counter()
-            done = capture.flush()
+            done = [f for d in capture.flush() for f in smoother.push(d)] + smoother.flush()
             t.pose += time.perf_counter() - t3
             write(done)
         t.read_ahead = reader.busy_s if reader else 0.0

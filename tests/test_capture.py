@@ -14,6 +14,7 @@ from sportcap.motion import library
 from sportcap.sparkle import checkpoint
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
+from sportcap.sparkle.smooth import Smoother
 from sportcap.sparkle.estimate import FLIP_WORLD, estimate, unmirror
 from sportcap.sparkle.model import ModelConfig, Sparkle
 from sportcap.sparkle.temporal import bone_lengths, seam_smoother, smooth
@@ -302,27 +303,33 @@ def test_a_turn_through_180_degrees_is_smoothed_as_one_turn():
     assert torch.allclose(unwrap_rotation_vectors(y[:, :8], 4), y[:, :8])  # within 180 degrees: nothing to unwrap
 
 
-def test_capture_smooths_the_seams_between_windows_and_nothing_else(model, body):
-    """Stride = window: each frame's body from one window. seam_weight moves the frames about each
+def test_the_smoother_moves_the_frames_about_each_seam_and_nothing_else(model, body):
+    """Stride = window: each frame's body from one window. The smoother moves the frames about each
     seam (8 and 16: frames 5-10 and 13-18) of the tracks in every frame about it (track 1, seen
-    throughout); the rest, and every frame of tracks 2 and 3 (born or gone near a seam), are as
-    without it, and a frame leaves once the next window has run."""
-    plain_cfg = CaptureConfig(window=8, stride=8, temporal=False)
-    plain, _, _ = _run(model, plain_cfg, _frames(), body)
-    smooth_cfg = dataclasses.replace(plain_cfg, seam_weight=0.25)
-    assert smooth_cfg.seam_half == 3 and CaptureConfig(window=8, seam_weight=0.25).seam_half == 0  # blended: no seams
-    assert CaptureConfig(window=1, stride=1, seam_weight=0.25).seam_half == 0  # a one-frame window: nothing between seams
-    out, pending, cap = _run(model, smooth_cfg, _frames(), body)
-    assert [r.frame for r in out] == list(range(21)) and pending <= 16
+    throughout); the rest, and every frame of tracks 2 and 3 (born or gone near a seam), pass as
+    they were, in order, each within period + half + 2 frames."""
+    plain, _, _ = _run(model, CaptureConfig(window=8, stride=8, temporal=False), _frames(), body)
+    smoother = Smoother(8, 0.25, body)
+    assert smoother.half == 3 and Smoother(3, 0.25, body).half == 0 and Smoother(8, 0.0, body).half == 0
+    out, most_pending = [], 0
+    for i, r in enumerate(plain):
+        out += smoother.push(r)
+        most_pending = max(most_pending, i + 1 - len(out))
+    out += smoother.flush()
+    assert [r.frame for r in out] == list(range(21)) and most_pending <= 8 + 3 + 2
     moved = set(range(5, 11)) | set(range(13, 19))
-    # the pose and the pelvis (a frame's shape is its track's running mean when it leaves, a window later)
-    pose = lambda b, row: np.r_[b.global_orient[row], b.body_pose[row], b.transl[row] + cap.pelvis_dirs @ b.betas[row]]  # noqa: E731
     for a, b in zip(plain, out):
         for row, tid in enumerate(a.track_ids.tolist()):
-            same = np.allclose(pose(a.bodies, row), pose(b.bodies, row), atol=1e-5)
+            same = np.allclose(a.skeletons[row], b.skeletons[row]) and np.allclose(a.bodies.transl[row], b.bodies.transl[row])
             assert same == (tid != 1 or a.frame not in moved), (a.frame, tid)
+            assert np.array_equal(a.bodies.sparkle_joints[row], b.bodies.sparkle_joints[row]) and np.array_equal(a.bodies.betas[row], b.bodies.betas[row])
+        with torch.no_grad():  # the skeletons are the smoothed bodies' joints
+            posed = body(*(torch.from_numpy(np.asarray(x, np.float32)) for x in (b.bodies.global_orient, b.bodies.body_pose, b.bodies.betas, b.bodies.transl)))
+        assert np.allclose(posed.joints.numpy(), b.skeletons, atol=1e-4)
     accel = lambda frames: np.abs(np.diff(np.stack([r.skeletons[0] for r in frames[3:19]]), 2, axis=0)).sum()  # noqa: E731
     assert accel(out) < 0.8 * accel(plain)  # track 1 about both seams
+    passed = Smoother(8, 0.0, body)
+    assert [passed.push(r) for r in plain[:2]] == [[plain[0]], [plain[1]]]  # weight 0: each frame as it comes
 
 
 def _rot(aa):

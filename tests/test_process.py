@@ -146,7 +146,7 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["pose"]["fit"]["iterations"] == 5 and summary["pose"]["fit"]["points"] == 64 and summary["pose"]["stride"] == 4
-    assert summary["pose"]["seam_frames"] == 0  # blended: no seams
+    assert summary["pose"]["seam_frames"] == 3  # blended, and smoothed as the default is
     bodies = read_bodies(tmp_path / "bodies.npz")
     present = np.isfinite(bodies["joints"]).all(axis=(2, 3))
     assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()

@@ -34,11 +34,11 @@ pose:
   # A frame's body: the mean of the windows it is in, weighted by its place in each (the middle
   # counts most; rotations by their chordal mean). false: the window it is most central in.
   blend: true
-  # Where each frame's body comes from one window (the stride 8 here, or blend: false), the frames
-  # about each seam between two windows are smoothed: 3 each side move, minimising this weight x
-  # their squared accelerations + their squared moves (sparkle.temporal.seam_smoother). 0.25 was
-  # chosen on the seed-201 session: J Err(L) 2-3 mm lower and Accel Err(L) a third lower on the
-  # three held-out sessions (docs/body_fit.md); frames then leave a window later. 0: not smoothed.
+  # The bodies smoothed over time about every window-th frame (the seams between windows at the
+  # stride 8 here; sparkle.smooth): 3 frames each side move, minimising this weight x their squared
+  # accelerations + their squared moves (sparkle.temporal.seam_smoother). 0.25 was chosen on the
+  # seed-201 session: J Err(L) 2-3 mm lower and Accel Err(L) a third lower on the three held-out
+  # sessions (docs/body_fit.md); frames then leave the stage up to a window later. 0: not smoothed.
   seam_weight: 0.25
   # Points per track and frame given to the network (farthest point sampled beyond).
   max_points: 256

@@ -12,10 +12,7 @@ mean of every window it is in, weighted by its place in each (a triangular windo
 the middle frames, which the GRU sees from both sides, count most; rotations by their chordal
 mean), and it leaves when its last window has run, at most T frames after it arrived. Without,
 a frame's body is that of the window it is most central in (block [bS, bS + S) from window b),
-at most T - L frames later. Where each frame's body comes from one window (S = T, or without
-blend), the windows' bodies disagree at their seams, and with `seam_weight` the frames about each
-seam are smoothed (sparkle.temporal.seam_smoother) once the window after it has run: a block's
-frames then leave a window later. A track's frames without points (before it was born, lost, or past
+at most T - L frames later. A track's frames without points (before it was born, lost, or past
 the log's end) are masked. Optionally the temporal step
 (sportcap.sparkle.temporal) smooths each window's joints and fixes its bone lengths, between the
 network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton; and
@@ -24,8 +21,7 @@ A frame's `skeletons` are the joints of its SMPL bodies (posed from the emitted 
 transl, so they agree with the meshes: 88 against 110 mm J Err(L) for the network's own skeleton,
 README), and `bodies.sparkle_joints` the network's skeleton, which the anchors go with.
 
-Memory holds the window's frames (with seams smoothed, a block more) and one running shape
-estimate per track id seen.
+Memory holds the window's frames and one running shape estimate per track id seen.
 """
 
 from __future__ import annotations
@@ -38,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, nearest_rotation, unwrap_rotation_vectors
+from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
 from sportcap.export import Bodies, FrameResult
@@ -56,10 +52,7 @@ class CaptureConfig:
     average each window's body with its mirror image's (sparkle.estimate.mirror_average); blend:
     a frame's body is the weighted mean of the windows it is in, not its central window's; fit:
     fit each window's bodies to its points (None or 0 iterations: no fit; Capture then needs the
-    body); bf16: the network's perception under bfloat16 autocast (sparkle.estimate); seam_weight:
-    where each frame's body comes from one window (stride = window, or not blended), how much the
-    frames about each seam between two windows are smoothed (sparkle.temporal.seam_smoother; 0:
-    not), which holds a block's frames until the next window has run."""
+    body); bf16: the network's perception under bfloat16 autocast (sparkle.estimate)."""
 
     window: int = 8
     stride: int = 0
@@ -70,26 +63,18 @@ class CaptureConfig:
     blend: bool = True
     fit: point_fit.FitConfig | None = None
     bf16: bool = False
-    seam_weight: float = 0.0
 
     def __post_init__(self):
         if self.window < 1:
             raise ValueError(f"capture: window must be at least 1, got {self.window}")
         if not 0 <= self.stride <= self.window:
             raise ValueError(f"capture: stride must be in [0, window = {self.window}], got {self.stride}")
-        if self.max_points < 1 or self.accel_weight < 0 or self.seam_weight < 0:
-            raise ValueError("capture: max_points must be positive, accel_weight and seam_weight not negative")
+        if self.max_points < 1 or self.accel_weight < 0:
+            raise ValueError("capture: max_points must be positive and accel_weight not negative")
 
     @property
     def step(self) -> int:
         return self.stride or max(1, self.window // 2)
-
-    @property
-    def seam_half(self) -> int:
-        """Frames smoothed on each side of a seam (0: none): as many as leave two of each block
-        between one seam's frames and the next's, where a block's frames come from one window."""
-        seams = self.seam_weight > 0 and (not self.blend or self.step >= self.window)
-        return max(0, (self.step - 2) // 2) if seams else 0  # steps under 4: too short to smooth
 
 
 def track_points(stamp_ns: int, times_ns: np.ndarray, moving_points: np.ndarray, point_track: np.ndarray,
@@ -133,7 +118,6 @@ class Capture:
         self._first = 0  # index of the first frame in the buffer
         self._block = 0  # next window to run
         self._betas: dict[int, tuple[np.ndarray, int]] = {}  # track id -> (sum of window betas, windows)
-        self._held: list[tuple[int, tuple]] = []  # with seams: the last block's frames, until the next's window runs
         # triangular weights, highest in the middle; windows overlapping by half sum to 1 (unblended,
         # a frame takes one window and its weight cancels)
         T = config.window
@@ -162,8 +146,6 @@ class Capture:
         out = []
         while self._done_start(self._block) < self._first + len(self._frames):
             out += self._finish_block()
-        out += [self._emit(f[0], f[2]) for _, f in self._held]
-        self._held = []
         return out
 
     def _window_start(self, block: int) -> int:
@@ -189,44 +171,12 @@ class Capture:
                 for tid in frames[i][0].track_ids.tolist():
                     if tid in row:
                         _add(frames[i][2].setdefault(tid, {}), est, row[tid], i, self._weight[i])
-        block = [(start + i, frames[i]) for i in done]
-        out = [self._emit(f[0], f[2]) for _, f in (self._seam(block) if self.config.seam_half else block)]
+        out = [self._emit(frames[i][0], frames[i][2]) for i in done]
         self._block += 1
         while self._frames and self._first < self._window_start(self._block):
             self._frames.popleft()
             self._first += 1
         return out
-
-    def _seam(self, block: list[tuple[int, tuple]]) -> list[tuple[int, tuple]]:
-        """Hold this block's (frame index, frame) pairs until the next block's window has run, and
-        smooth the seam between the held block and this one: returns the held block, now final."""
-        held, self._held = self._held, block
-        h = self.config.seam_half
-        if len(held) >= h + 2 and len(block) >= h + 2 and held[-1][0] + 1 == block[0][0]:
-            self._smooth_seam([f[2] for _, f in held[-(h + 2):] + block[: h + 2]])
-        return held
-
-    def _smooth_seam(self, frames: list[dict[int, dict[str, np.ndarray]]]) -> None:
-        """Smooth the rotations and pelvis of the tracks in all of the 2h + 4 frames about a seam
-        (each frame's window sums; sparkle.temporal.seam_smoother), in place: each rotation as the
-        rotation vector from its joint's rotation in the last frame before the seam, unwrapped so
-        that a turn through 180 degrees within the frames stays one turn."""
-        ids = sorted(set.intersection(*(set(f) for f in frames)))
-        if not ids:
-            return
-        h = self.config.seam_half
-        M = torch.from_numpy(temporal.seam_smoother(h, self.config.seam_weight))  # F x F
-        w = np.array([[f[t]["w"] for f in frames] for t in ids])  # n x F
-        R = nearest_rotation(torch.from_numpy(np.stack([[f[t]["R"] for f in frames] for t in ids])))  # n x F x 24 x 3 x 3
-        rest = torch.from_numpy(np.stack([[f[t]["rest"] for f in frames] for t in ids]) / w[..., None])  # n x F x 3
-        ref = R[:, h + 1 : h + 2]
-        y = unwrap_rotation_vectors(matrix_to_axis_angle(ref.transpose(-1, -2) @ R), h + 1)  # n x F x 24 x 3
-        y = torch.einsum("gf,nfjc->ngjc", M, y)
-        R = (ref @ batch_rodrigues(y.reshape(-1, 3)).reshape(R.shape)).numpy()
-        rest = torch.einsum("gf,nfc->ngc", M, rest).numpy()
-        for k, t in enumerate(ids):
-            for i in range(2, len(frames) - 2):  # the two fixed frames at each end stay as they were
-                frames[i][t]["R"], frames[i][t]["rest"] = w[k, i] * R[k, i], w[k, i] * rest[k, i]
 
     def _frame(self, i: int):
         j = i - self._first
@@ -280,16 +230,17 @@ class Capture:
                                     ("joint_confidence", acc["joint_confidence"] / w)):
                     arrays[name][i] = value
             k = [i for i, _, _ in rows]
-            joints[k] = self._body_joints(*(arrays[n][k] for n in ("global_orient", "body_pose", "betas", "transl")))
+            joints[k] = body_joints(self._body, *(arrays[n][k] for n in ("global_orient", "body_pose", "betas", "transl")))
         return dataclasses.replace(result, skeletons=joints, bodies=Bodies(**arrays))
 
-    def _body_joints(self, global_orient, body_pose, betas, transl) -> np.ndarray:
-        """The emitted bodies' joints, posed as a reader of bodies.npz would: n x 3, n x 69, n x 10
-        and n x 3 -> n x 24 x 3, the pelvis at the rest pelvis + transl."""
-        go, bp, b, t = (torch.from_numpy(x).double() for x in (global_orient, body_pose, betas, transl))
-        pelvis = self._body.rest_joints(b.to(self._body.j_template.dtype))[:, 0].double() + t
-        with torch.no_grad():
-            return self._body.posed_joints(go[:, None], bp[:, None], b, pelvis[:, None])[:, 0].numpy()
+
+def body_joints(body, global_orient, body_pose, betas, transl) -> np.ndarray:
+    """Bodies' joints, posed as a reader of bodies.npz would: n x 3, n x 69, n x 10 and n x 3 ->
+    n x 24 x 3, the pelvis at the rest pelvis + transl (body: a BodyModel)."""
+    go, bp, b, t = (torch.from_numpy(np.asarray(x)).double() for x in (global_orient, body_pose, betas, transl))
+    pelvis = body.rest_joints(b.to(body.j_template.dtype))[:, 0].double() + t
+    with torch.no_grad():
+        return body.posed_joints(go[:, None], bp[:, None], b, pelvis[:, None])[:, 0].numpy()
 
 
 def _add(acc: dict[str, np.ndarray], est: dict[str, np.ndarray], k: int, t: int, w: float) -> None:

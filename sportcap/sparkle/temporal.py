@@ -8,7 +8,7 @@ its already placed parent. Joints
 the network could not see (confidence near 0) follow from their neighbours in time.
 
 `seam_smoother` is the same kind of problem on the emitted bodies, across the seam between two
-windows that do not overlap: the pipeline's default runs each frame through one window only.
+windows (sportcap.sparkle.smooth): the pipeline's default runs each frame through one window only.
 
 Shapes: ... = any leading batch (people), T = window frames, J = 24 joints, 23 bones.
 """
