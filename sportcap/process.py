@@ -33,9 +33,9 @@ from sportcap.ingest.read_ahead import ReadAhead
 from sportcap.sim.config import Number, Optional, find_config, validate
 from sportcap.sim.venue import load_venue
 from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
-from sportcap.sparkle.smooth import Smoother
 from sportcap.sparkle.estimate import cpu_has_bf16
 from sportcap.sparkle.fit import FitConfig
+from sportcap.sparkle.smooth import Smoother
 from sportcap.track import Tracker, TrackerConfig
 
 DEFAULT_CONFIG = "default"
