@@ -132,7 +132,9 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     return rows
 
 
-PIPELINE_BASELINES = ("main-thread", "system-allocator", "config:NAME")
+CONFIG_BASELINE = "config:"  # + a pipeline config's name or path
+_NAMED_BASELINES = ("main-thread", "system-allocator")
+PIPELINE_BASELINES = (*_NAMED_BASELINES, CONFIG_BASELINE + "NAME")
 
 
 def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: int = 201, repeats: int = 5,
@@ -161,7 +163,8 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     from sportcap.process import PipelineConfig, process
     from sportcap.sim.session import SimConfig, is_current, simulate
 
-    if baseline not in PIPELINE_BASELINES[:2] and not baseline.startswith("config:"):
+    other = baseline.removeprefix(CONFIG_BASELINE) if baseline.startswith(CONFIG_BASELINE) else None
+    if other is None and baseline not in _NAMED_BASELINES:
         raise ValueError(f"bench pipeline: unknown baseline {baseline!r} (known: {', '.join(PIPELINE_BASELINES)})")
     torch.set_num_threads(threads)
     session = Path(workdir) / f"open-{players}p-{duration_s:g}s-seed{seed}-val"
@@ -191,7 +194,6 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     elif baseline == "system-allocator":
         variants = {"kept memory": in_child("keep"), "system": in_child("system")}
     else:
-        other = baseline.removeprefix("config:")
         variants = {Path(config or "default").stem: in_process(cfg), Path(other).stem: in_process(PipelineConfig.load(other))}
         if len(variants) < 2:
             raise ValueError(f"bench pipeline: the config and its baseline {other!r} have the same name")
@@ -210,13 +212,13 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
                 print(f"{name:>12s} {i:4d} {s['frames_per_s']:9.2f}  {stages}")
     med = {n: float(np.median([r["frames_per_s"] for r in rows if r["variant"] == n])) for n in variants}
     first = {n: next(o for m, o in outputs if m == n) for n in names}
-    same = all(o == first[n] for n, o in outputs) and (baseline.startswith("config:") or first[names[0]] == first[names[1]])
+    same = all(o == first[n] for n, o in outputs) and (other is not None or first[names[0]] == first[names[1]])
     # each run against the baseline run right after it: the machine's slow drifts cancel in a pair
     paired = float(np.median([a["frames_per_s"] / b["frames_per_s"] for a, b in zip(rows[::2], rows[1::2])]))
     a, b = names
     print(f"median frames/s: {a} {med[a]:.2f}, {b} {med[b]:.2f} (ratio {med[a] / med[b]:.3f}); "
           f"median of the paired ratios {paired:.3f}; outputs {'byte-identical' if same else 'DIFFER'}"
-          f"{' (each config against its own first run)' if baseline.startswith('config:') else ''}")
+          f"{' (each config against its own first run)' if other is not None else ''}")
     return rows
 
 

@@ -328,6 +328,9 @@ def test_the_smoother_moves_the_frames_about_each_seam_and_nothing_else(model, b
         assert np.allclose(posed.joints.numpy(), b.skeletons, atol=1e-4)
     accel = lambda frames: np.abs(np.diff(np.stack([r.skeletons[0] for r in frames[3:19]]), 2, axis=0)).sum()  # noqa: E731
     assert accel(out) < 0.8 * accel(plain)  # track 1 about both seams
+    for bad in ((0, 0.25), (8, -1.0)):
+        with pytest.raises(ValueError, match="smoother: period must be at least 1 and weight not negative"):
+            Smoother(*bad, body)
     passed = Smoother(8, 0.0, body)
     assert [passed.push(r) for r in plain[:2]] == [[plain[0]], [plain[1]]]  # weight 0: each frame as it comes
 

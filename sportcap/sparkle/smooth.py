@@ -87,15 +87,16 @@ class Smoother:
         y = torch.einsum("gf,nfjc->ngjc", self._M, y)
         aa = matrix_to_axis_angle(ref @ batch_rodrigues(y.reshape(-1, 3)).reshape(R.shape)).reshape(n, F, -1).numpy()
         transl = torch.einsum("gf,nfc->ngc", self._M, torch.from_numpy(transl.astype(np.float64))).numpy()
-        for i in range(2, F - 2):  # the two fixed frames at each end stay as they were
-            f, r = span[i], rows[i]
+        moved = range(2, F - 2)  # the two fixed frames at each end stay as they were
+        betas = np.stack([[span[i].bodies.betas[rows[i][t]] for i in moved] for t in ids])  # n x 2h x 10
+        joints = body_joints(self._body, aa[:, 2:-2, :3].reshape(-1, 3), aa[:, 2:-2, 3:].reshape(-1, 3 * (NUM_JOINTS - 1)),
+                             betas.reshape(-1, betas.shape[-1]), transl[:, 2:-2].reshape(-1, 3)).reshape(n, len(moved), NUM_JOINTS, 3)
+        for c, i in enumerate(moved):  # one posing call for the span, then each frame's rows
+            f, k = span[i], [rows[i][t] for t in ids]
             b = f.bodies
-            go, bp, tr = b.global_orient.copy(), b.body_pose.copy(), b.transl.copy()
-            k = [r[t] for t in ids]
-            go[k], bp[k], tr[k] = aa[:, i, :3], aa[:, i, 3:], transl[:, i]
-            joints = f.skeletons.copy()
-            joints[k] = body_joints(self._body, go[k], bp[k], b.betas[k], tr[k])
-            self._frames[lo + i] = dataclasses.replace(f, skeletons=joints, bodies=dataclasses.replace(b, global_orient=go, body_pose=bp, transl=tr))
+            go, bp, tr, sk = b.global_orient.copy(), b.body_pose.copy(), b.transl.copy(), f.skeletons.copy()
+            go[k], bp[k], tr[k], sk[k] = aa[:, i, :3], aa[:, i, 3:], transl[:, i], joints[:, c]
+            self._frames[lo + i] = dataclasses.replace(f, skeletons=sk, bodies=dataclasses.replace(b, global_orient=go, body_pose=bp, transl=tr))
 
 
 def _rows(f: FrameResult) -> dict[int, int]:

@@ -51,10 +51,7 @@ def smooth(joints: np.ndarray, confidence: np.ndarray, accel_weight: float = 0.5
     w = np.maximum(np.nan_to_num(np.asarray(confidence, np.float64), nan=0.0), min_weight)  # ... T x J
     lengths = bone_lengths(y, w, min_weight)
     if T >= 3:
-        d = np.zeros((T - 2, T))
-        d[np.arange(T - 2), np.arange(T - 2)] = 1.0
-        d[np.arange(T - 2), np.arange(1, T - 1)] = -2.0
-        d[np.arange(T - 2), np.arange(2, T)] = 1.0
+        d = second_differences(T)
         wj = np.moveaxis(w, -1, -2)  # ... J x T
         a = accel_weight * (d.T @ d) + wj[..., :, None] * np.eye(T)  # ... J x T x T, positive definite
         rhs = np.moveaxis(y, -3, -2) * wj[..., None]  # ... J x T x 3
@@ -69,6 +66,12 @@ def smooth(joints: np.ndarray, confidence: np.ndarray, accel_weight: float = 0.5
     return out
 
 
+def second_differences(T: int) -> np.ndarray:
+    """(T - 2) x T: row t is frame t's, t + 1's and t + 2's second difference, x_t - 2 x_(t+1) + x_(t+2)."""
+    d = np.zeros((T - 2, T))
+    r = np.arange(T - 2)
+    d[r, r], d[r, r + 1], d[r, r + 2] = 1.0, -2.0, 1.0
+    return d
 
 
 def seam_smoother(half: int, weight: float) -> np.ndarray:
@@ -84,10 +87,7 @@ def seam_smoother(half: int, weight: float) -> np.ndarray:
     Returns M, F x F (F = 2 half + 4): smoothed = M @ y along the frame axis (any trailing shape).
     """
     F = 2 * half + 4
-    d = np.zeros((F - 2, F))
-    d[np.arange(F - 2), np.arange(F - 2)] = 1.0
-    d[np.arange(F - 2), np.arange(1, F - 1)] = -2.0
-    d[np.arange(F - 2), np.arange(2, F)] = 1.0
+    d = second_differences(F)
     moved = d[:, 2:-2]  # the second differences' columns of the frames that move
     c = -np.linalg.solve(weight * moved.T @ moved + np.eye(2 * half), weight * moved.T @ d)  # 2 half x F
     M = np.eye(F)
