@@ -317,3 +317,34 @@ def test_pose_oracles_put_each_part_right_in_turn(truth, tmp_path):
     assert done.returncode == 0, done.stderr
     exact = json.loads(done.stdout.strip().splitlines()[-1])
     assert exact["j_err_g"] < 0.5 and exact["v_err_g"] < 0.5 and exact["j_err_l"] < 0.5
+
+
+def _study_rows(out: str) -> dict[str, list[float]]:
+    """smooth_study's score rows: {name: [J Err(L), J Err(G), Ang Err, Accel Err(L)]}."""
+    return {line[:16].strip(): [float(x) for x in line[16:].split()] for line in out.splitlines() if line[:16].strip().startswith(("as run", "weight"))}
+
+
+def test_smooth_study_scores_a_run_smoothed_offline(truth, tmp_path):
+    """tools/smooth_study.py: the exact bodies score 0 as run; with per-frame noise on every
+    rotation (what the network leaves), the smoothed bodies jitter less than the noisy ones."""
+    import subprocess
+    import sys
+
+    folder, gt = truth
+    pred = _bodies(tmp_path / "pred", gt)
+    cmd = [sys.executable, "tools/smooth_study.py", "--gt", str(folder / "gt.npz"), "--pred", str(pred), "--weights", "0.25"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    rows = _study_rows(done.stdout)
+    assert max(rows["as run"]) < 0.5 and set(rows) == {"as run", "weight 0.25"}
+    with np.load(pred / "bodies.npz") as f:
+        arrays = dict(f)
+    rng = np.random.default_rng(1)
+    arrays["body_pose"] = arrays["body_pose"] + rng.normal(0, 0.1, arrays["body_pose"].shape).astype(np.float32)
+    with open(pred / "bodies.npz", "wb") as f:
+        np.savez(f, **arrays)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    rows = _study_rows(done.stdout)
+    assert rows["weight 0.25"][3] < 0.9 * rows["as run"][3], rows  # Accel Err(L)
+    assert "seams with a joint more than 150 deg" in done.stdout
