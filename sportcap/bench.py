@@ -89,9 +89,9 @@ def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), dura
     from sportcap.ingest import frames
     from sportcap.process import PipelineConfig
     from sportcap.sim.session import SimConfig, is_current, simulate
-    from sportcap.sim.venue import load_venue
     from sportcap.track import Tracker
     from sportcap.track.baseline import BaselineTracker, dbscan_detections
+    from sportcap.venue import load_venue
 
     torch.set_num_threads(1)
     rows = []
@@ -233,7 +233,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     phases), and for a session's players (`plan` of a `sportcap simulate` config)."""
     from sportcap.sim.animate import foot_skate, select_clips
     from sportcap.sim.session import SimConfig, load_motions, plan, split_clips
-    from sportcap.sim.venue import load_venue
+    from sportcap.venue import load_venue
 
     torch.set_num_threads(1)
     model = load_body_model()
@@ -282,7 +282,7 @@ def bench_pose(players: int = 22, window: int = 8, points: int = 150, repeats: i
     the mirror pass (estimate's `mirror`, which `sportcap process` runs), and with bf16 also with
     the perception in bfloat16 on the CPU (`pose.bf16`). Random weights: the cost does not depend
     on them. Person-frames/s = players x window / time."""
-    from sportcap.sim.config import find_config
+    from sportcap.config import find_config
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig
 
@@ -325,8 +325,8 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3
     mean body's front; the cost does not depend on where they lie."""
     import dataclasses
 
+    from sportcap.config import find_config
     from sportcap.process import PipelineConfig
-    from sportcap.sim.config import find_config
     from sportcap.sparkle import fit as F
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig

@@ -204,7 +204,7 @@ def _simulate(args) -> int:
 
 
 def _default_rig(venue: str) -> str:
-    from sportcap.sim.config import find_config
+    from sportcap.config import find_config
 
     name = "basketball-2x-os1-64" if Path(venue).stem == "basketball" else "football-4x-os1-128"
     return str(find_config("sensors", name))

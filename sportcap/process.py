@@ -21,8 +21,8 @@ import numpy as np
 import yaml
 
 from sportcap.atomic import atomic_path
+from sportcap.config import Number, Optional, find_config, validate
 from sportcap.detect import Detector, DetectorConfig
-from sportcap.export import FrameResult
 from sportcap.export.bodies import BodiesWriter
 from sportcap.export.foxglove_mcap import FoxgloveWriter
 from sportcap.export.rerun_log import RerunWriter
@@ -30,13 +30,13 @@ from sportcap.export.tables import MotWriter, TracksCsvWriter
 from sportcap.formats import lidar_mcap
 from sportcap.ingest import frames, read_calibration
 from sportcap.ingest.read_ahead import ReadAhead
-from sportcap.sim.config import Number, Optional, find_config, validate
-from sportcap.sim.venue import load_venue
+from sportcap.records import FrameResult
 from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
 from sportcap.sparkle.estimate import cpu_has_bf16
 from sportcap.sparkle.fit import FitConfig
 from sportcap.sparkle.smooth import Smoother
 from sportcap.track import Tracker, TrackerConfig
+from sportcap.venue import load_venue
 
 DEFAULT_CONFIG = "default"
 

@@ -9,14 +9,14 @@ from scipy.spatial.transform import Rotation
 
 from sportcap.body.lbs import nearest_rotation, posed_joints, rotation_mean
 from sportcap.body.skeleton import PARENTS
-from sportcap.export import FrameResult
 from sportcap.motion import library
+from sportcap.records import FrameResult
 from sportcap.sparkle import checkpoint
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.capture import Capture, CaptureConfig, _pack, track_points
-from sportcap.sparkle.smooth import Smoother
 from sportcap.sparkle.estimate import FLIP_WORLD, estimate, unmirror
 from sportcap.sparkle.model import ModelConfig, Sparkle
+from sportcap.sparkle.smooth import Smoother
 from sportcap.sparkle.temporal import bone_lengths, seam_smoother, smooth
 
 SMALL = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)

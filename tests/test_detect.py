@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 import yaml
 
-from sportcap.detect import Detections, Detector, DetectorConfig, find_players, score_frame
+from sportcap.config import CONFIG_DIR
+from sportcap.detect import Detector, DetectorConfig, find_players, score_frame
 from sportcap.detect.background import RangeBackground, learn_layout
-from sportcap.ingest import Frame, Scan, frames
-from sportcap.sim.config import CONFIG_DIR
-from sportcap.sim.venue import load_venue
+from sportcap.ingest import frames
+from sportcap.records import Detections, Frame, Scan
+from sportcap.venue import load_venue
 
 RNG = np.random.default_rng(0)
 

@@ -12,9 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from sportcap.export import Bodies, FrameResult, MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
+from sportcap.export import MotWriter, TracksCsvWriter, read_mot, read_tracks_csv, track_colors
 from sportcap.export import bodies as bodies_module
 from sportcap.export.bodies import BodiesFormatError, BodiesWriter, read_bodies
+from sportcap.records import Bodies, FrameResult
 
 rr = pytest.importorskip("rerun")
 pytest.importorskip("foxglove")
@@ -398,7 +399,7 @@ def test_bodies_transl_follows_the_tracks_final_betas(tmp_path):
 
 _WRITER_RSS = """
 import resource, sys, numpy as np
-from sportcap.export import Bodies, FrameResult
+from sportcap.records import Bodies, FrameResult
 from sportcap.export.bodies import BodiesWriter
 def peak_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import MOCAP
+
 from sportcap.body.skeleton import JOINT_NAMES
 from sportcap.motion import bvh, deepmimic
 from sportcap.motion.sources import FAMILIES, MotionFormatError, load_source

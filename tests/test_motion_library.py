@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from conftest import MOCAP
+
 from sportcap.body.skeleton import MIRROR
 from sportcap.motion import library
 from sportcap.motion.retarget import retarget

@@ -7,10 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
-from sportcap.ingest import group
 from sportcap.export.bodies import read_bodies
 from sportcap.export.tables import read_tracks_csv
+from sportcap.formats.lidar_mcap import LidarMcapWriter
+from sportcap.ingest import group
+from sportcap.records import SensorFrame, SensorPose
 from sportcap.sim.session import SimConfig, simulate
 from sportcap.sparkle import checkpoint
 from sportcap.sparkle.model import ModelConfig, Sparkle
@@ -157,7 +158,7 @@ def test_default_config_holds_the_detector_and_tracker_sections_it_documents():
     regression: an edit of its pose section once cut them off, which the defaults could not show)."""
     import yaml
 
-    from sportcap.sim.config import find_config
+    from sportcap.config import find_config
 
     default = yaml.safe_load(find_config("pipeline", "default").read_text())
     for name in ("detector", "tracker"):

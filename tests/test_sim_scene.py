@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from sportcap.sim.config import ConfigError
+from sportcap.config import ConfigError
 from sportcap.sim.raycast import Raycaster
 from sportcap.sim.sensors import load_rig, presets, rotation_from_ypr, scan_pattern
-from sportcap.sim.venue import load_venue
+from sportcap.venue import load_venue
 
 RIGS = ("football-4x-os1-128", "football-8x-os1-128", "football-4x-vlp16", "football-livox",
         "basketball-2x-os1-64")
@@ -319,7 +319,7 @@ def test_bad_rig_configs_name_file_and_key(tmp_path, monkeypatch, sensor, messag
 
 def test_bad_venue_and_missing_names(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    from sportcap.sim.config import CONFIG_DIR
+    from sportcap.config import CONFIG_DIR
 
     text = (CONFIG_DIR / "venues" / "basketball.yaml").read_text()
     (tmp_path / "court.yaml").write_text(text.replace("ring_height_m: 3.05", "ring_height_m: [3]"))

@@ -2,11 +2,15 @@ import torch
 
 from sportcap.body.lbs import batch_rodrigues, rotation_angle_deg
 from sportcap.body.swing_twist import (
-    FLAG_ANTIPARALLEL, FLAG_BONE_DEGENERATE, FLAG_TWIST_UNDETERMINED, FLAG_UNOBSERVED,
-    SolverLayout, rotation_between, solve_pose, swing_twist,
+    FLAG_ANTIPARALLEL,
+    FLAG_BONE_DEGENERATE,
+    FLAG_TWIST_UNDETERMINED,
+    FLAG_UNOBSERVED,
+    SolverLayout,
+    rotation_between,
+    solve_pose,
+    swing_twist,
 )
-
-
 
 
 def _solve(body64, go, bp, be, tr, iterations=3):

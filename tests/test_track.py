@@ -6,7 +6,8 @@ import pytest
 import yaml
 
 from sportcap.evaluate import TrackSet, evaluate
-from sportcap.track import Detections, Tracker, TrackerConfig, kalman
+from sportcap.records import Detections
+from sportcap.track import Tracker, TrackerConfig, kalman
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
 from sportcap.track.tracker import assign, gated_cost, height_cost
 

@@ -3,7 +3,8 @@ heights, and one runner seen twice in a frame by unsynchronised sensors."""
 
 import numpy as np
 
-from sportcap.track import Detections, Tracker, TrackerConfig
+from sportcap.records import Detections
+from sportcap.track import Tracker, TrackerConfig
 
 STEP_NS = 100_000_000  # 10 Hz
 

@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from sportcap.body.model import load_body_model
-from sportcap.sim.config import ConfigError
+from sportcap.config import ConfigError
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.points import farthest_point_sample, normalise, view_azimuth, yaw_matrix
 from sportcap.sparkle.train import TrainConfig, train
@@ -139,7 +139,7 @@ def test_a_cache_serves_only_runs_whose_data_section_built_it(tmp_path):
 def test_editing_a_rig_file_invalidates_the_cache_built_from_it(tmp_path):
     import shutil
 
-    from sportcap.sim.config import find_config
+    from sportcap.config import find_config
     from sportcap.sparkle.train import ensure_data
 
     rig = tmp_path / "my-rig.yaml"

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sportcap.detect import Detector, DetectorConfig  # noqa: E402
 from sportcap.detect.detector import score_frame, truth_at  # noqa: E402
 from sportcap.ingest import frames  # noqa: E402
-from sportcap.sim.venue import load_venue  # noqa: E402
+from sportcap.venue import load_venue  # noqa: E402
 
 
 def run(session: Path, configs: dict[str, DetectorConfig], warmup: int, predicted_noise: float | None, venue: str):

@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose, read  # noqa: E402
+from sportcap.formats.lidar_mcap import LidarMcapWriter, read  # noqa: E402
+from sportcap.records import SensorFrame, SensorPose
 
 
 def sweep(sensor: str, stamp_ns: int, n_points: int, seed: int) -> SensorFrame:

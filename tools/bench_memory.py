@@ -37,6 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sportcap.formats import lidar_mcap  # noqa: E402
+from sportcap.records import SensorFrame  # noqa: E402
 
 
 def loop_log(src: Path, dst: Path, repeat: int, thin: int) -> int:
@@ -50,7 +51,7 @@ def loop_log(src: Path, dst: Path, repeat: int, thin: int) -> int:
         for r in range(repeat):
             for f in lidar_mcap.read(src):
                 k = slice(None, None, thin)
-                w.write(lidar_mcap.SensorFrame(f.sensor, f.stamp_ns + r * period, f.points[k], f.intensity[k], f.time_offset_ns[k], f.ring[k]))
+                w.write(SensorFrame(f.sensor, f.stamp_ns + r * period, f.points[k], f.intensity[k], f.time_offset_ns[k], f.ring[k]))
                 n += 1
     return n
 

@@ -16,7 +16,7 @@ import torch
 from sportcap.body.model import load_body_model
 from sportcap.sim.raycast import Raycaster
 from sportcap.sim.sensors import load_rig, scan_pattern
-from sportcap.sim.venue import load_venue
+from sportcap.venue import load_venue
 
 
 def standing_bodies(model, n: int, rng: np.random.Generator) -> np.ndarray:

@@ -31,8 +31,8 @@ def _child(gt_path: str, repeat: int, points: int, footer: bool, samples_path: s
     """In the child: write the frames to a temporary session.rrd, an RSS sample after each."""
     from sportcap.allocator import keep_freed_memory
     from sportcap.evaluate.pose import read_ground_truth
-    from sportcap.export import FrameResult
     from sportcap.export.rerun_log import RerunWriter
+    from sportcap.records import FrameResult
 
     keep_freed_memory()  # as sportcap process has it
     gt = read_ground_truth(gt_path)

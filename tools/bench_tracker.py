@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from sportcap.track import Detections, Tracker  # noqa: E402
+from sportcap.records import Detections
+from sportcap.track import Tracker  # noqa: E402
 from sportcap.track.baseline import BaselineTracker, dbscan_detections  # noqa: E402
 
 STEP_NS = 100_000_000

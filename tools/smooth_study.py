@@ -25,8 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import load_body_model
 from sportcap.evaluate import pose as P
-from sportcap.export import Bodies, FrameResult
 from sportcap.export.bodies import read_bodies
+from sportcap.records import Bodies, FrameResult
 from sportcap.sparkle.smooth import Smoother
 
 FIELDS = ("sparkle_joints", "anchors", "global_orient", "body_pose", "betas", "transl", "joint_confidence")

@@ -1,5 +1,5 @@
 # A FIFA-size football pitch. Venue frame: centre spot on the ground, z up, metres, x along the
-# length (goals at x = +-52.5). Geometry is built by sportcap.sim.venue from these dimensions.
+# length (goals at x = +-52.5). Geometry is built by sportcap.venue from these dimensions.
 name: football
 sport: football
 field: {length_m: 105.0, width_m: 68.0}

@@ -25,11 +25,9 @@ import numpy as np
 from matplotlib.path import Path as PolygonPath
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.detect import Detections
 from sportcap.detect.background import RangeBackground
 from sportcap.detect.cluster import ClusterShape, cluster, shapes
-from sportcap.ingest import Frame
-from sportcap.sim.venue import Venue
+from sportcap.records import Detections, Frame, Venue
 
 
 @dataclass(frozen=True)

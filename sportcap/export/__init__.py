@@ -1,6 +1,6 @@
 """Streaming writers of the pipeline's per-frame results.
 
-`FrameResult` is one frame's output; each writer takes them one at a time with `write` and keeps
+`sportcap.records.FrameResult` is one frame's output; each writer takes them one at a time with `write` and keeps
 memory flat however long the session:
 
 - `tables.TracksCsvWriter` (`tracks.csv`) and `tables.MotWriter` (MOTChallenge-3D text);
@@ -18,11 +18,10 @@ from __future__ import annotations
 
 import os
 import secrets
-from dataclasses import dataclass
 
 import numpy as np
 
-from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS, PARENTS
+from sportcap.body.skeleton import NUM_JOINTS, PARENTS
 
 # (23, 2) SMPL parent-child joint pairs: the bones drawn by both viewers.
 SKELETON_PAIRS = np.array([(p, c) for c, p in enumerate(PARENTS.tolist()) if p >= 0], dtype=np.int32)
@@ -48,61 +47,6 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
     out = PALETTE[slot.astype(np.intp)]
     out[ids < 0] = NO_TRACK_COLOR
     return out
-
-
-@dataclass(frozen=True, eq=False)
-class Bodies:
-    """One frame's captured bodies, a row per track of the frame (K), venue frame, SMPL format
-    (the body's joints are FrameResult.skeletons); NaN rows for a track the network had no points of."""
-
-    sparkle_joints: np.ndarray    # (K, 24, 3): the network's skeleton, which the body is solved from
-    anchors: np.ndarray           # (K, 32, 3): the network's anchors, which go with sparkle_joints
-    global_orient: np.ndarray     # (K, 3) axis-angle
-    body_pose: np.ndarray         # (K, 69)
-    betas: np.ndarray             # (K, 10)
-    transl: np.ndarray            # (K, 3): pelvis = rest pelvis(betas) + transl
-    joint_confidence: np.ndarray  # (K, 24) in [0, 1]
-
-    SHAPES = {"sparkle_joints": (NUM_JOINTS, 3), "anchors": (NUM_ANCHORS, 3), "global_orient": (3,), "body_pose": (3 * (NUM_JOINTS - 1),),
-              "betas": (NUM_BETAS,), "transl": (3,), "joint_confidence": (NUM_JOINTS,)}
-
-
-@dataclass(frozen=True, eq=False)
-class FrameResult:
-    """One frame of pipeline output, in the venue frame (metres, z up, ground at z = 0).
-
-    M moving points, K confirmed tracks. The shapes are checked on construction (ValueError).
-    """
-
-    frame: int                 # 0-based frame index
-    stamp_ns: int
-    moving_points: np.ndarray  # (M, 3) float32 venue frame (foreground after background removal)
-    point_track: np.ndarray    # (M,) int32 track id each moving point belongs to, -1 = none
-    track_ids: np.ndarray      # (K,) int64 confirmed tracks this frame
-    position: np.ndarray       # (K, 3) x, y, z (z = top height; the box stands on the ground: centre z = height / 2)
-    velocity: np.ndarray       # (K, 2)
-    size: np.ndarray           # (K, 3) length, width, height
-    n_points: np.ndarray       # (K,) int
-    confidence: np.ndarray     # (K,)
-    skeletons: np.ndarray | None = None   # (K, 24, 3) the captured SMPL body's joints per track (NaN rows: none), None without pose
-    bodies: Bodies | None = None          # the rest of the captured bodies, with skeletons
-
-    def __post_init__(self):
-        m, k = len(self.moving_points), len(self.track_ids)
-        expected = {
-            "moving_points": (m, 3), "point_track": (m,), "track_ids": (k,), "position": (k, 3),
-            "velocity": (k, 2), "size": (k, 3), "n_points": (k,), "confidence": (k,),
-        }
-        if self.skeletons is not None:
-            expected["skeletons"] = (k, NUM_JOINTS, 3)
-        if self.bodies is not None:
-            expected.update({f"bodies.{n}": (k, *tail) for n, tail in Bodies.SHAPES.items()})
-        for name, shape in expected.items():
-            obj, _, attr = name.rpartition(".")
-            got = np.shape(getattr(self.bodies if obj else self, attr))
-            # An empty frame may come as np.zeros(0) for any field.
-            if got != shape and not (got == (0,) and shape[0] == 0):
-                raise ValueError(f"frame {self.frame}: {name} has shape {got}, expected {shape}")
 
 
 class AtomicFileWriter:
@@ -183,6 +127,6 @@ def __getattr__(name):
 
 
 __all__ = [
-    "NUM_JOINTS", "SKELETON_PAIRS", "Bodies", "BodiesWriter", "FoxgloveWriter", "FrameResult", "MotWriter", "RerunWriter",
+    "NUM_JOINTS", "SKELETON_PAIRS", "BodiesWriter", "FoxgloveWriter", "MotWriter", "RerunWriter",
     "TracksCsvWriter", "read_mot", "read_tracks_csv", "track_colors",
 ]

@@ -35,7 +35,8 @@ import numpy as np
 
 from sportcap.atomic import check_shapes, read_npz
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
-from sportcap.export import AtomicFileWriter, Bodies, FrameResult
+from sportcap.export import AtomicFileWriter
+from sportcap.records import Bodies, FrameResult
 
 _PER_FRAME = {"joints": (NUM_JOINTS, 3), **{k: v for k, v in Bodies.SHAPES.items() if k != "betas"}}
 _RECORD = np.dtype([("frame", "<i8"), ("track", "<i8"), ("betas", "<f4", (NUM_BETAS,))]

@@ -22,7 +22,8 @@ from foxglove.channels import FrameTransformChannel, PointCloudChannel, SceneUpd
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from scipy.spatial.transform import Rotation
 
-from sportcap.export import NUM_JOINTS, SKELETON_PAIRS, AtomicFileWriter, FrameResult, track_colors
+from sportcap.export import NUM_JOINTS, SKELETON_PAIRS, AtomicFileWriter, track_colors
+from sportcap.records import FrameResult
 
 FRAME_ID = "venue"
 _NUM = fm.PackedElementFieldNumericType

@@ -33,7 +33,8 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from sportcap.body.skeleton import JOINT_NAMES
-from sportcap.export import NUM_JOINTS, SKELETON_PAIRS, AtomicFileWriter, FrameResult, track_colors
+from sportcap.export import NUM_JOINTS, SKELETON_PAIRS, AtomicFileWriter, track_colors
+from sportcap.records import FrameResult
 
 # Stamps from 2000-01-01 on are read as Unix-epoch time, earlier ones as time since the start.
 _EPOCH_FROM_NS = 946_684_800 * 1_000_000_000

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sportcap.export import AtomicFileWriter, FrameResult
+from sportcap.export import AtomicFileWriter
+from sportcap.records import FrameResult
 
 TRACKS_CSV_COLUMNS = ("frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy",
                       "length", "width", "height", "n_points", "confidence")

@@ -55,11 +55,11 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from sportcap.records import SensorFrame, SensorPose
+
 __all__ = [
     "LidarLogError",
     "LidarMcapWriter",
-    "SensorFrame",
-    "SensorPose",
     "read",
     "read_poses",
 ]
@@ -81,76 +81,6 @@ class LidarLogError(ValueError):
 
 # --------------------------------------------------------------------------------------------
 # Data model
-
-
-def _floats(a, shape: tuple[int, ...], what: str) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float32)
-    if a.ndim != len(shape) or any(s not in (-1, d) for s, d in zip(shape, a.shape)):
-        raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
-    return a
-
-
-def _ints(a, dtype, shape: tuple[int, ...], what: str) -> np.ndarray:
-    a = np.asarray(a)
-    if a.dtype != dtype:
-        b = a.astype(dtype)
-        if not np.array_equal(a, b):  # a cast that would wrap values is the caller's bug
-            raise ValueError(f"{what} does not fit {np.dtype(dtype).name}")
-        a = b
-    a = np.ascontiguousarray(a)
-    if a.ndim != len(shape) or any(s not in (-1, d) for s, d in zip(shape, a.shape)):
-        raise ValueError(f"{what} must have shape {shape}, got {a.shape}")
-    return a
-
-
-# eq=False: the generated __eq__ would compare arrays and raise on truth-testing them.
-@dataclass(frozen=True, eq=False)
-class SensorFrame:
-    """One sweep of one sensor. Arrays are converted to the dtypes below on construction.
-
-    sensor: sensor name = frame id = topic component; stamp_ns: the sweep's stamp (its start).
-    points (N, 3) float32 in the SENSOR frame; intensity (N,) float32; time_offset_ns (N,) uint32
-    after stamp_ns; ring (N,) uint16 beam index; labels (N, 2) int16 ground truth (player index or
-    -1 for background, SMPL joint part 0..23 or -1), only in simulated logs.
-    """
-
-    sensor: str
-    stamp_ns: int
-    points: np.ndarray
-    intensity: np.ndarray
-    time_offset_ns: np.ndarray
-    ring: np.ndarray
-    labels: np.ndarray | None = None
-
-    def __post_init__(self):
-        pts = _floats(self.points, (-1, 3), "points")
-        n = len(pts)
-        set_ = object.__setattr__
-        set_(self, "stamp_ns", int(self.stamp_ns))
-        set_(self, "points", pts)
-        set_(self, "intensity", _floats(self.intensity, (n,), "intensity"))
-        set_(self, "time_offset_ns", _ints(self.time_offset_ns, np.uint32, (n,), "time_offset_ns"))
-        set_(self, "ring", _ints(self.ring, np.uint16, (n,), "ring"))
-        if self.labels is not None:
-            set_(self, "labels", _ints(self.labels, np.int16, (n, 2), "labels"))
-
-
-@dataclass(frozen=True, eq=False)
-class SensorPose:
-    """A sensor's pose in the venue frame: p_venue = rotation @ p_sensor + translation.
-
-    translation (3,) float64; rotation (3, 3) float64.
-    """
-
-    sensor: str
-    translation: np.ndarray
-    rotation: np.ndarray
-
-    def __post_init__(self):
-        t = np.asarray(self.translation, dtype=np.float64).reshape(3)
-        r = np.asarray(self.rotation, dtype=np.float64).reshape(3, 3)
-        object.__setattr__(self, "translation", t)
-        object.__setattr__(self, "rotation", r)
 
 
 def _quat_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:

@@ -12,52 +12,13 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
 
 import numpy as np
 
 from sportcap.formats import lidar_mcap
-from sportcap.formats.lidar_mcap import SensorFrame, SensorPose
+from sportcap.records import Frame, Scan, SensorFrame, SensorPose
 
 _LAG_SLOTS = 3  # how long a slot waits for a silent sensor before it is emitted anyway
-
-
-@dataclass(frozen=True, eq=False)
-class Scan:
-    """One sensor's sweep in the venue frame.
-
-    points (N, 3) float32 venue frame; sensor_points (N, 3) float32 in the sensor frame (range
-    and azimuth for background models); ring (N,) uint16; time_ns (N,) int64 absolute time of each
-    point; intensity (N,) float32; labels (N, 2) int16 ground truth or None.
-    """
-
-    sensor: str
-    stamp_ns: int
-    points: np.ndarray
-    sensor_points: np.ndarray
-    ring: np.ndarray
-    time_ns: np.ndarray
-    intensity: np.ndarray
-    labels: np.ndarray | None
-
-
-@dataclass(frozen=True, eq=False)
-class Frame:
-    """One time slot: each sensor's sweep that started in it.
-
-    observed_ns is when the frame was seen: the mean of its sweeps' middle point times. Sweeps of
-    unsynchronised sensors start up to a period apart and last a period, so a frame's points are
-    on average most of a period later than stamp_ns; positions measured from them belong there.
-    """
-
-    index: int  # slot index from the log's first stamp
-    stamp_ns: int  # slot start
-    scans: tuple[Scan, ...]
-    observed_ns: int
-
-    @property
-    def num_points(self) -> int:
-        return sum(len(s.points) for s in self.scans)
 
 
 def to_venue(f: SensorFrame, pose: SensorPose) -> Scan:

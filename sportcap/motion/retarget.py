@@ -19,9 +19,9 @@ from dataclasses import replace
 import numpy as np
 import torch
 
+from sportcap.body.lbs import batch_rigid_transform, batch_rodrigues
 from sportcap.body.model import BodyModel
 from sportcap.body.skeleton import NUM_JOINTS, PARENTS, children
-from sportcap.body.lbs import batch_rigid_transform, batch_rodrigues
 from sportcap.body.swing_twist import SolverLayout, rotation_between, solve_pose, world_rotations
 from sportcap.motion.library import MotionClip, resample
 from sportcap.motion.sources import SourceMotion

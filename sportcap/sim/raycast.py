@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from sportcap.sim.venue import Venue
+from sportcap.records import Venue
 
 # Warp prints its init banner on stdout at INFO; it finds its kernel cache through WARP_CACHE_PATH itself.
 wp.config.log_level = wp.LOG_WARNING

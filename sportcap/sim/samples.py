@@ -33,9 +33,10 @@ from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.motion import library
+from sportcap.records import Venue
 from sportcap.sim.raycast import Raycaster
 from sportcap.sim.sensors import SensorSpec, load_rig, presets, scan_pattern
-from sportcap.sim.venue import Venue, load_venue
+from sportcap.venue import load_venue
 
 BACKGROUND = 24  # part label of points not on the person
 

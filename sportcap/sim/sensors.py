@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sportcap.sim.config import Choice, ListOf, Number, Optional, display_path, error, find_config, load_yaml
+from sportcap.config import Choice, ListOf, Number, Optional, display_path, error, find_config, load_yaml
 
 LIVOX_FOV_DEG = 70.4  # circular field of view of the Avia's non-repetitive mode
 LIVOX_LINES = 6

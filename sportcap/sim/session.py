@@ -24,8 +24,9 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
-from sportcap.formats.lidar_mcap import LidarMcapWriter, SensorFrame, SensorPose
+from sportcap.formats.lidar_mcap import LidarMcapWriter
 from sportcap.motion import library
+from sportcap.records import SensorFrame, SensorPose, Venue
 from sportcap.sim.animate import (
     BodyMotion,
     ClipFeatures,
@@ -37,7 +38,7 @@ from sportcap.sim.play import simulate_play
 from sportcap.sim.raycast import Hits, Raycaster
 from sportcap.sim.samples import split_of
 from sportcap.sim.sensors import Sensor, load_rig, scan_pattern
-from sportcap.sim.venue import Venue, load_venue
+from sportcap.venue import load_venue
 
 BODY_REFLECTIVITY = 0.45  # skin and kit, diffuse
 

@@ -37,7 +37,7 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
-from sportcap.export import Bodies, FrameResult
+from sportcap.records import Bodies, FrameResult
 from sportcap.sparkle import fit as point_fit
 from sportcap.sparkle import temporal
 from sportcap.sparkle.estimate import NUM_POINTS, estimate

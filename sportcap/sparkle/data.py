@@ -24,8 +24,8 @@ import torch
 from sportcap.atomic import NPZ_ERRORS, atomic_path, read_npz
 from sportcap.body.asset import DEFAULT_ASSET
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
+from sportcap.config import find_config
 from sportcap.motion.library import DEFAULT_LIBRARY
-from sportcap.sim.config import find_config
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix

@@ -26,7 +26,7 @@ import torch
 
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, unwrap_rotation_vectors
 from sportcap.body.skeleton import NUM_JOINTS
-from sportcap.export import FrameResult
+from sportcap.records import FrameResult
 from sportcap.sparkle.capture import body_joints
 from sportcap.sparkle.temporal import seam_smoother
 

@@ -6,6 +6,6 @@
 """
 
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
-from sportcap.track.tracker import Detections, Tracker, TrackerConfig, TrackState
+from sportcap.track.tracker import Tracker, TrackerConfig, TrackState
 
-__all__ = ["BaselineTracker", "Detections", "TrackState", "Tracker", "TrackerConfig", "dbscan_detections"]
+__all__ = ["BaselineTracker", "TrackState", "Tracker", "TrackerConfig", "dbscan_detections"]

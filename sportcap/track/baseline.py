@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.track.tracker import CONFIRMED, Detections, TrackState
+from sportcap.records import Detections
+from sportcap.track.tracker import CONFIRMED, TrackState
 
 
 def dbscan_detections(points: np.ndarray, stamp_ns: int, eps_m: float = 0.5, min_samples: int = 3) -> Detections:

@@ -31,7 +31,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.detect import Detections
+from sportcap.records import Detections
 from sportcap.track import kalman
 
 TENTATIVE, CONFIRMED, LOST = "tentative", "confirmed", "lost"

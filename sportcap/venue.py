@@ -9,11 +9,11 @@ the ground faces up and the arena walls face inwards.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 
-from sportcap.sim.config import Choice, Number, Variant, find_config, load_yaml
+from sportcap.config import Choice, Number, Variant, find_config, load_yaml
+from sportcap.records import Venue
 
 FOOTBALL_MATERIALS = ("ground", "goal", "flag")
 BASKETBALL_MATERIALS = ("ground", "wall", "hoop", "backboard", "stand")
@@ -50,27 +50,6 @@ VENUE_SCHEMA = Variant("sport", {
         "reflectivity": {m: _refl for m in BASKETBALL_MATERIALS},
     },
 })
-
-
-@dataclass(frozen=True)
-class Venue:
-    """A venue's static scene in the venue frame.
-
-    activity_zone: (K, 2) counter-clockwise polygon (field plus a margin) where players can be.
-    vertices (V, 3) float32, faces (F, 3) int32, face_material (F,) int8 index into `materials`;
-    reflectivity: (len(materials),) in [0, 1].
-    """
-
-    name: str
-    sport: str
-    field_length_m: float
-    field_width_m: float
-    activity_zone: np.ndarray
-    vertices: np.ndarray
-    faces: np.ndarray
-    face_material: np.ndarray
-    materials: tuple[str, ...]
-    reflectivity: np.ndarray
 
 
 def load_venue(name_or_path: str | os.PathLike) -> Venue:
