@@ -29,13 +29,12 @@ from typing import Any
 import yaml
 
 import sportcap
+from sportcap.errors import ConfigError
 
 CONFIG_DIR = Path(sportcap.__file__).resolve().parents[1] / "configs"
 _MISSING = object()
 
 
-class ConfigError(ValueError):
-    """A configuration file that cannot be used; the message is one line naming file, key and problem."""
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,13 @@ import numpy as np
 
 from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.skeleton import NUM_JOINTS, PARENTS
+from sportcap.errors import InputError
 
 FORMAT_VERSION = 1
 DEFAULT_ASSET = Path(__file__).parent / "assets" / "sportcap_body_v1.npz"
 
 
-class BodyModelError(ValueError):
+class BodyModelError(InputError):
     """A body-model file that cannot be used; the message names the file and the problem."""
 
 

@@ -60,6 +60,7 @@ from scipy.spatial.transform import Rotation
 from sportcap.atomic import atomic_path, check_shapes, read_npz
 from sportcap.body.lbs import batch_rodrigues, heading_error_deg, rotation_angle_deg
 from sportcap.body.model import load_body_model
+from sportcap.errors import InputError
 from sportcap.export.bodies import BodiesFormatError, read_bodies
 from sportcap.export.tables import read_tracks_csv
 
@@ -75,7 +76,7 @@ _GT_KEYS = ("betas", "global_orient", "body_pose", "transl", "timestamps_ns")
 _CHUNK = 256  # bodies posed at a time
 
 
-class PoseEvalError(ValueError):
+class PoseEvalError(InputError):
     """Files that cannot be scored together; the one-line message names the file."""
 
 

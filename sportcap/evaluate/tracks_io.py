@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from sportcap.atomic import read_npz
+from sportcap.errors import InputError
 
 KINDS = ("points", "boxes")
 MOT_COLUMNS = 10  # frame, id, bb_left, bb_top, bb_width, bb_height, conf, x, y, z
@@ -19,7 +20,7 @@ CSV_REQUIRED = ("frame", "timestamp_ns", "track_id", "x", "y", "z")
 WORLDPOSE_FPS = 50.0  # WorldPose video rate, for .npz files with neither timestamps_ns nor fps
 
 
-class TrackFormatError(ValueError):
+class TrackFormatError(InputError):
     """A track file that cannot be used; the one-line message names the file and the problem."""
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from sportcap.atomic import check_shapes, read_npz
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
+from sportcap.errors import InputError
 from sportcap.export import AtomicFileWriter
 from sportcap.records import Bodies, FrameResult
 
@@ -47,7 +48,7 @@ _BLOCK_BYTES = 32 << 20  # spool rows held at once on assembly (a block of track
 _OPEN_FILES = 128  # bucket files open at once on assembly
 
 
-class BodiesFormatError(ValueError):
+class BodiesFormatError(InputError):
     """A bodies.npz that cannot be used; the one-line message names the file."""
 
 

@@ -55,6 +55,7 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from sportcap.errors import InputError
 from sportcap.records import SensorFrame, SensorPose
 
 __all__ = [
@@ -75,7 +76,7 @@ _LIDAR_TOPIC = re.compile(r"/lidar/([^/]+)/(points|labels)\Z")
 _LIBRARY = "sportcap.formats.lidar_mcap"
 
 
-class LidarLogError(ValueError):
+class LidarLogError(InputError):
     """A LiDAR log that cannot be read (fully); the message names the file."""
 
 

@@ -21,12 +21,13 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from sportcap.atomic import atomic_path, read_npz
 from sportcap.body.skeleton import MIRROR, NUM_JOINTS
+from sportcap.errors import InputError
 
 FORMAT_VERSION = 1
 DEFAULT_LIBRARY = Path(__file__).parent / "assets" / "cmu_motions_v1.npz"
 
 
-class LibraryError(ValueError):
+class LibraryError(InputError):
     """An unreadable or inconsistent library file; the message names it."""
 
 

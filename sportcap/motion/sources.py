@@ -31,9 +31,10 @@ from pathlib import Path
 import numpy as np
 
 from sportcap.body.skeleton import JOINT_NAMES
+from sportcap.errors import InputError
 
 
-class MotionFormatError(ValueError):
+class MotionFormatError(InputError):
     """A motion file that cannot be read: the message names the file, the problem and the line."""
 
 

@@ -16,13 +16,14 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import load_body_model
+from sportcap.errors import InputError
 from sportcap.sparkle.model import ModelConfig, Sparkle
 
 FORMAT = "sportcap-sparkle-2"  # 2: frame-centred PointNet input (1-weights would run wrong)
 DEFAULT_CHECKPOINT = Path(__file__).parent / "assets" / "sparkle_cpu.pt"
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     pass
 
 

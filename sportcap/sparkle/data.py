@@ -25,6 +25,7 @@ from sportcap.atomic import NPZ_ERRORS, atomic_path, read_npz
 from sportcap.body.asset import DEFAULT_ASSET
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
 from sportcap.config import find_config
+from sportcap.errors import InputError
 from sportcap.motion.library import DEFAULT_LIBRARY
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
@@ -39,7 +40,7 @@ VIEW_JITTER = np.radians(10.0)  # aligned training: the view direction is exact 
 KEYS_INT = ("part", "anchor", "occluders", "views", "sensor")
 
 
-class DataError(ValueError):
+class DataError(InputError):
     pass
 
 

@@ -26,7 +26,8 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
-from sportcap.config import Choice, ConfigError, ListOf, Number, Optional, display_path, load_yaml
+from sportcap.config import Choice, ListOf, Number, Optional, display_path, load_yaml
+from sportcap.errors import ConfigError
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.baseline import losses as baseline_losses
