@@ -45,7 +45,7 @@ def _motions_import(args) -> int:
 def _motions_list(args) -> int:
     from sportcap.motion import library
 
-    clips = library.read(args.library)
+    clips = library.read(args.library or library.DEFAULT_LIBRARY)
     rows = [c.summary() for c in clips]
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -69,7 +69,7 @@ def _motions_render(args) -> int:
     from sportcap.motion import library
     from sportcap.motion.render import render
 
-    clip = _find_clip(library.read(args.library), args.clip)
+    clip = _find_clip(library.read(args.library or library.DEFAULT_LIBRARY), args.clip)
     out = render(load_body_model(args.body), clip, args.out, n_frames=args.frames)
     print(f"wrote {out}")
     return 0
@@ -83,6 +83,10 @@ def _bench_body(args) -> int:
 
 
 def _process(args) -> int:
+    if not args.log.exists():  # before the heavy imports: a mistyped path answers at once
+        from sportcap.errors import InputError
+
+        raise InputError(f"{args.log}: no such file or folder")
     from sportcap.process import PipelineConfig, process
 
     cfg = PipelineConfig.load(args.config)
@@ -229,9 +233,6 @@ def _demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sportcap.bench import PIPELINE_BASELINES
-    from sportcap.motion.library import DEFAULT_LIBRARY
-
     p = argparse.ArgumentParser(prog="sportcap", description="Multi-LiDAR player tracking and Sparkle body capture.")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -260,7 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("process", help="track the players of a recorded multi-LiDAR MCAP log")
     pr.add_argument("log", type=Path, help="MCAP log with ROS 2 PointCloud2 or foxglove.PointCloud topics")
     pr.add_argument("--out", required=True, type=Path, help="output folder")
-    pr.add_argument("--config", default=None, help="pipeline YAML or a name in configs/pipeline (default: default; fit: also fit the bodies to the points, slower)")
+    pr.add_argument("--config", default=None, help="pipeline YAML or a name in configs/pipeline (default: default, the bodies fitted to the points at one network window a frame; fit: two fitted windows a frame, blended, about half the frame rate)")
     pr.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML, whose activity zone is cropped to (default: the config's, football)")
     pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
     pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")
@@ -292,13 +293,13 @@ def build_parser() -> argparse.ArgumentParser:
     mi.add_argument("--body", default=None, help="body model file (default: the built-in model)")
     mi.set_defaults(func=_motions_import)
     ml = m.add_parser("list", help="print the clips of a library")
-    ml.add_argument("--library", default=DEFAULT_LIBRARY, type=Path, help="library file (default: the built-in CMU library)")
+    ml.add_argument("--library", default=None, type=Path, help="library file (default: the built-in CMU library)")
     ml.add_argument("--json", action="store_true", help="print a JSON array, one object per clip")
     ml.set_defaults(func=_motions_list)
     mr = m.add_parser("render", help="draw a clip's posed mesh at a few frames to PNG")
     mr.add_argument("clip", help="clip name or CMU trial (e.g. 02_01)")
     mr.add_argument("--out", required=True, type=Path, help="PNG file to write")
-    mr.add_argument("--library", default=DEFAULT_LIBRARY, type=Path, help="library file (default: built-in)")
+    mr.add_argument("--library", default=None, type=Path, help="library file (default: built-in)")
     mr.add_argument("--frames", type=int, default=5, help="number of frames drawn (default 5)")
     mr.add_argument("--body", default=None, help="body model file (default: the built-in model)")
     mr.set_defaults(func=_motions_render)
@@ -357,7 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     bl.add_argument("--repeats", type=int, default=5, help="runs of each variant, alternated (default 5)")
     bl.add_argument("--config", default=None, help="pipeline config, a name in configs/pipeline or a YAML (default: default)")
     bl.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
-    bl.add_argument("--baseline", default="main-thread", metavar="|".join(PIPELINE_BASELINES),
+    bl.add_argument("--baseline", default="main-thread", metavar="main-thread|system-allocator|config:NAME",
                     help="main-thread: reading the log in the main thread, in this process (default); "
                          "system-allocator: the C library's allocator as it is, each run in a child process; "
                          "config:NAME: another pipeline config (a name in configs/pipeline or a YAML), in this process")

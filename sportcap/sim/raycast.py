@@ -10,6 +10,9 @@ Coordinates stay venue-local: float32 is exact to well under a millimetre within
 
 from __future__ import annotations
 
+import ctypes.util
+import os
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,6 +22,23 @@ from sportcap.records import Venue
 
 # Warp prints its init banner on stdout at INFO; it finds its kernel cache through WARP_CACHE_PATH itself.
 wp.config.log_level = wp.LOG_WARNING
+
+
+def init_warp() -> None:
+    """wp.init(), without the native library's "could not find or load the NVIDIA CUDA driver" line
+    on a machine that has no driver to find (warp has no switch for it: it is a C fprintf to fd 2)."""
+    if ctypes.util.find_library("cuda"):
+        wp.init()
+        return
+    sys.stderr.flush()
+    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
 
 
 @dataclass(frozen=True)
@@ -103,7 +123,7 @@ class Raycaster:
     """
 
     def __init__(self, venue: Venue, body_faces: np.ndarray, max_bodies: int, device: str | None = None):
-        wp.init()
+        init_warp()
         self.device = wp.get_device(device)
         self.venue = venue
         self.max_bodies = int(max_bodies)
