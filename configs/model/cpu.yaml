@@ -1,12 +1,7 @@
-# The shipped model: small enough to train on a laptop CPU in an hour and to run 25 players in
-# real time. `sportcap train --config configs/model/cpu.yaml --out DIR`. The shipped checkpoint is
-# this run without the rig and near windows (--set data.rig_train_windows=0 --set
-# data.rig_val_windows=0, and the same for near_*; every run before the last without near_*),
-# resumed to 10,000 steps with `--set model.view_align=true`, then fine-tuned to 13,000 with them
-# (`--init`), then 3,000 steps onto the regenerated anchors, 4,000 more, 4,000 more with
-# `--set train.smpl_joints_weight=0.01` and 4,000 more at 0.03, twice, then 8,000, 5,000 and 5,000
-# more, and 5,000 more with the near windows below (59,000 in all; each `--init
-# --restart-schedule`; docs/sparkle_training.md).
+# The shipped model (sportcap/sparkle/assets/sparkle_cpu.pt): small enough to train on a CPU and
+# to capture 22 players at several frames a second on two cores.
+# `sportcap train --config configs/model/cpu.yaml --out DIR`; the runs that trained the shipped
+# checkpoint from this config, with their overrides, are in docs/sparkle_training.md.
 model:
   point_width: 128
   traj_width: 32
@@ -39,8 +34,8 @@ data:
   rig_train_windows: 4000
   rig_val_windows: 600
   # and the rigs' close views (the person within near_m of a sensor: legs below a pole's field of
-  # view, or seen by the far sensors only), about 3 % of the rig windows and 8-10 % of a session's
-  # player-frames within 30 m (docs/sparkle_training.md; added at 54,000 steps)
+  # view, or seen by the far sensors only), which windows drawn anywhere on the field rarely give,
+  # though they are 8-10 % of a session's player-frames within 30 m (docs/sparkle_training.md)
   near_m: 12.0
   near_train_windows: 2000
   near_val_windows: 300

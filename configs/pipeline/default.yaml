@@ -16,9 +16,10 @@ outputs:
   meshes: false      # body meshes in session.rrd: about 160 kB a body a frame (10 s of 22 players: 350 MB)
   # session.rrd ends with rerun's footer (a manifest of every chunk, for random access; rerun's
   # RrdReader.store() needs it). The writer holds the manifest in memory until the file closes:
-  # up to about 2 kB a frame with 22 players, up to about 125 MB over a 90-minute match (README,
-  # Memory with log length; tools/bench_rrd_memory.py). false leaves it out (rerun then reads the file front to back, as its legacy format);
-  # `rerun rrd optimize session.rrd -o OUT.rrd` adds it afterwards (it loads the whole recording).
+  # up to about 2 kB a frame with 22 players, up to about 125 MB over a 90-minute match
+  # (docs/measurements.md; tools/bench_rrd_memory.py). false leaves it out (rerun then reads the
+  # file front to back, as its legacy format); `rerun rrd optimize session.rrd -o OUT.rrd` adds it
+  # afterwards (it loads the whole recording).
   rrd_footer: true
 pose:
   # Sparkle on every confirmed track's points; writes bodies.npz and skeletons in both viewers.
@@ -27,9 +28,9 @@ pose:
   # Frames between network windows (0: half the checkpoint's window), so each frame is in
   # window / stride windows; frames leave the stage up to a window later. 8, the shipped
   # checkpoint's window: each frame in one window, so the network and the fit run once a frame,
-  # and seam_weight smooths the seams between windows (stride 0 / 4, each frame in two windows,
-  # blended: with the fit about half the frame rate for 1 mm; `--config fit`). A checkpoint with
-  # another window needs its own.
+  # and seam_weight smooths the seams between windows. 0 (half the window): each frame in two
+  # windows, blended, 2-3 mm lower errors at about half the frame rate (`--config fit`). A
+  # checkpoint with another window needs its own.
   stride: 8
   # A frame's body: the mean of the windows it is in, weighted by its place in each (the middle
   # counts most; rotations by their chordal mean). false: the window it is most central in.
@@ -47,17 +48,17 @@ pose:
   temporal: true
   accel_weight: 0.1
   # Also run each window's mirror image (left and right swapped) and average the two bodies:
-  # twice the network's work for a test-time average (README, Body capture). On one thread it
-  # takes 22 players below 5 frames/s; with stride 8 it costs what stride 4 without it does.
+  # twice the network's work for a test-time average, 5 mm lower J Err(L) on held-out windows
+  # (docs/measurements.md); with stride 8 it costs what stride 4 without it does.
   mirror: true
   # Run the network's perception in bfloat16 (the solver and the fit stay float32): on a CPU with
-  # bfloat16 instructions (AVX512-BF16, AMX) the pose stage takes a fifth less time for the same
-  # bodies to 0.1 mm (README, Body capture); on one without them it is slower, so it is off.
+  # bfloat16 instructions (AVX512-BF16, AMX) the pose stage is faster for the same bodies to
+  # 0.1 mm; on one without them it is several times slower (docs/measurements.md), so it is off.
   bf16: false
   # The fit of each window's solved bodies to the track's points (sportcap.sparkle.fit): with it
   # J Err(L) 4-6 mm and J Err(G) 10-16 mm lower on the held-out sessions, at stride 8 faster than
-  # the network alone at stride 4 (README, Body capture; docs/body_fit.md says how each setting
-  # was chosen). iterations: 0 turns it off.
+  # the network alone at stride 0 (docs/body_fit.md says how each setting was chosen).
+  # iterations: 0 turns it off.
   fit:
     # Gauss-Newton iterations per window (0: no fit), and iterations between searches for each
     # point's vertex.

@@ -18,8 +18,8 @@ the log's end) are masked. Optionally the temporal step
 network's Sparkle and its solver, so the SMPL body is solved from the adjusted skeleton; and
 optionally the fit (sportcap.sparkle.fit) adjusts each window's solved bodies to the tracks' points.
 A frame's `skeletons` are the joints of its SMPL bodies (posed from the emitted pose, shape and
-transl, so they agree with the meshes: 88 against 110 mm J Err(L) for the network's own skeleton,
-README), and `bodies.sparkle_joints` the network's skeleton, which the anchors go with.
+transl, so they agree with the meshes and score better than the network's own skeleton: eval-pose's
+skeleton columns), and `bodies.sparkle_joints` the network's skeleton, which the anchors go with.
 
 Memory holds the window's frames and one running shape estimate per track id seen.
 """

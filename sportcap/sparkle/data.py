@@ -31,8 +31,9 @@ from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
 from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
 
-# 2: the view azimuth; 3: anchors regenerated (Q-DEIM, 96 directions); 4: each shard records the
-# settings it was simulated from (the windows as in 3)
+# Changed whenever what a shard stores changes, so a shard of another version is refused: version 4
+# holds the view azimuth, the anchor labels of the current anchor set, and the settings and source
+# files the shard was simulated from.
 DATA_VERSION = "sportcap-windows-4"
 KEYS_F16 = ("points",)
 KEYS_F32 = ("joints", "anchors", "global_orient", "body_pose", "betas", "distance", "view")

@@ -20,8 +20,8 @@ corrections (turning joint j moves every vertex it skins about the joint), weigh
 rho's derivative (iteratively reweighted least squares), solve the normal equations with the
 prior, repeat. The corrections of a window are kept in a short temporal basis (low-order
 polynomials over its frames), which smooths them and keeps the solve small: one K*75-square
-system per player. A first version took 24 Adam steps on per-frame corrections through autograd,
-to the same accuracy at about three times the cost (docs/body_fit.md).
+system per player. Each iteration solves the linearised problem exactly, so a few iterations
+converge (docs/body_fit.md has the settings and their evidence).
 
 Written by hand (no library fits a skinned body to points with these terms); the body's skinning
 is sportcap.body.lbs's. Shapes: B = people, T = window frames, N = points, K = fit vertices.

@@ -314,8 +314,8 @@ class Sparkle(nn.Module):
 # Loss weights from the paper (sec. 3): PST lambda_1..3, SAE lambda_4..5, SSS lambda_6..7; plus deep
 # supervision of the PST's initial joints (ours: it speeds up a short CPU training). The solver
 # body's joints (forward kinematics, as the baseline is trained) are not in the paper: weight 0
-# unless train.smpl_joints_weight sets it. From scratch at weight 1 that term outweighed the
-# rotation MSE and Ang Err was 96 deg after 500 steps (24 without it).
+# unless train.smpl_joints_weight sets it. From scratch at weight 1 the term outweighs the rotation
+# MSE (Ang Err 96 deg after 500 steps, 24 without it; docs/sparkle_training.md).
 LOSS_WEIGHTS = {"joints": 1.0, "joints_init": 0.5, "parts": 0.5, "transl": 1.0, "anchors": 1.0, "anchor_parts": 0.5,
                 "pose": 1.0, "betas": 0.5, "smpl_joints": 0.0}
 POSITION_UNIT_M = 0.1  # position losses in decimetres, so the paper's weights balance terms of like size

@@ -208,7 +208,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         checkpoint.load_weights(model, obj["state_dict"], last)
         opt.load_state_dict(obj["train_state"]["optimizer"])
         step, history = obj["train_state"]["step"], obj["train_state"]["history"]
-        started_from = obj["train_state"].get("init")  # regression: a resumed fine-tune lost its parent
+        started_from = obj["train_state"].get("init")  # a resumed fine-tune keeps its parent in the meta
         print(f"resumed {display_path(last)} at step {step}", flush=True)
     elif init is not None:
         obj = checkpoint.read(init, device)
