@@ -6,7 +6,8 @@ Every frame the pipeline allocates and frees the same large arrays: the network'
 page-faults in again and the kernel zeroes every page first: about 100,000 page faults per
 network batch of 22 players at 256 points. Raising the mmap and trim thresholds serves those
 arrays from the heap, whose freed chunks are reused; memory then stays near its peak instead of
-falling between frames. README, Measured numbers, has what it gains and costs.
+falling between frames. docs/measurements.md has what it gains and costs (`sportcap bench pipeline
+--baseline system-allocator`).
 
 jemalloc or tcmalloc (what PyTorch's CPU tuning guides suggest) would do the same, but only as a
 system library preloaded before the interpreter starts; glibc's own `mallopt` can be called at any

@@ -178,8 +178,8 @@ def test_hits_lie_on_the_surface_from_outside_and_stop_at_the_first(football, st
 
 
 def test_points_per_body_match_field_notes(football, standing, faces):
-    """One OS1-128 at 6 m (pitched 12 deg down so that the near body is in view): FIELD_NOTES measured
-    ~200 / 28 / 8 points on a standing body at 10 / 30 / 60 m with 2048 columns, half with 1024."""
+    """One OS1-128 at 6 m (pitched 12 deg down so that the near body is in view): the field's
+    measured ~200 / 28 / 8 points on a standing body at 10 / 30 / 60 m with 2048 columns, half with 1024."""
     rc = Raycaster(football, faces, max_bodies=1, device="cpu")
     origin = np.array([0.0, 0.0, 6.0])
     counts = {}

@@ -229,7 +229,7 @@ def test_eval_sparkle_scores_models_of_either_input_frame(tmp_path):
 
 def test_eval_sparkle_simulates_the_held_out_shard_the_run_trained_beside(tmp_path):
     """--simulate rebuilds val_0.npz from the checkpoint's data settings: the very windows
-    `sportcap train` validated on, so the README's table needs no training cache."""
+    `sportcap train` validated on, so docs/measurements.md's table needs no training cache."""
     import subprocess
     import sys
 

@@ -9,7 +9,7 @@ What it does (anny is only needed here, never at run time):
     1.50-2.05 m tall.
  2. Pose each from anny's A-pose into SMPL's T-pose (arms horizontal, elbows and wrists straight)
     with anny's own skinning, and move it to SMPL axes with the pelvis joint at the origin.
- 3. Collapse anny's 104 bones onto SMPL's 24 joints (FIELD_NOTES map; unmapped bones follow their
+ 3. Collapse anny's 104 bones onto SMPL's 24 joints (SMPL_TO_ANNY_BONE below; unmapped bones follow their
     nearest mapped ancestor), summing skinning weights.
  4. Shape space: PCA of the T-posed vertices, 10 components scaled so betas ~ N(0, 1).
  5. Joint regressor: per joint, non-negative weights over nearby vertices, summing to one, fitted by

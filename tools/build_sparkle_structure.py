@@ -5,7 +5,7 @@
 
 Poses come from the motion library (real CMU motion, mirrored too), shapes are drawn from the
 model's shape space; anchor selection and the M_J2A fit are in sportcap.body.anchors. Needs the
-library, which is retargeted onto the same asset (tools/build_motion_library.py) - anchors do not
+library, which is retargeted onto the same asset (`sportcap motions import`) - anchors do not
 influence retargeting, so the order is: body model, motion library, then this.
 """
 

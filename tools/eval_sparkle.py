@@ -1,4 +1,4 @@
-"""Sparkle's ablations and the direct-regression baseline on held-out trials (the README's pose table).
+"""Sparkle's ablations and the direct-regression baseline on held-out trials (docs/measurements.md's network table).
 
     python tools/eval_sparkle.py --sparkle RUN/model.pt --baseline BASE/model.pt --data RUN/data \
         [--no-offset M.pt] [--no-sae M.pt] [--no-sss-init M.pt] [--max-distance 30] \

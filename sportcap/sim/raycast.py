@@ -2,7 +2,7 @@
 
 Two warp meshes: the venue (built once) and one mesh holding every body slot (max_bodies copies of
 the body faces, slot s using vertices s * V .. (s + 1) * V - 1). Moving bodies only rewrite the
-points and refit the BVH: FIELD_NOTES measured a refit at a few ms where a rebuild costs hundreds.
+points and refit the BVH: a refit takes a few ms (tools/bench_raycast.py) where a rebuild costs hundreds.
 The body mesh is built with one BVH group per slot, so each body gets its own subtree and a slot's
 tree stays tight wherever the other bodies go. Each ray queries both meshes and keeps the nearer hit.
 Coordinates stay venue-local: float32 is exact to well under a millimetre within ~100 m.

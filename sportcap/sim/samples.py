@@ -250,7 +250,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             betas = f32(np.repeat(np.stack([b[2] for b in bodies]), T, axis=0))
             out = self.model(f32(pose[:, :3]), f32(pose[:, 3:]), betas, f32(np.concatenate([b[1] for b in bodies])))
         verts = out.vertices.numpy().reshape(1 + k, T, -1, 3)
-        # 2. the views (random ones are drawn here, after the bodies, as data version 1 drew them)
+        # 2. the views (random ones drawn after the bodies: the rng's order fixes the cached windows)
         if not self.rigs:
             views = self._random_views(rng, spec, pattern, az, el, h, target)
         # the person moves (a run covers 3 m in a window): rays and crop follow its pelvis each frame
