@@ -1,5 +1,14 @@
 """Ingest: multi-LiDAR logs to time-ordered frames in the venue frame."""
 
-from sportcap.ingest.frames import Frame, Scan, frames, group, read_calibration
+from sportcap.ingest.frames import (
+    Frame,
+    IngestCounts,
+    Scan,
+    SensorCounts,
+    frames,
+    group,
+    place,
+    read_calibration,
+)
 
-__all__ = ["Frame", "Scan", "frames", "group", "read_calibration"]
+__all__ = ["Frame", "IngestCounts", "Scan", "SensorCounts", "frames", "group", "place", "read_calibration"]
