@@ -1,5 +1,5 @@
 """Static background learned from the log itself: per sensor, a range image of the farthest surface
-each beam keeps seeing.
+each beam keeps seeing, and a judgement of whether the sensor itself stays still.
 
 A cell of the range image is one beam direction: (ring, azimuth column) for a spinning sensor, an
 (elevation, azimuth) bin otherwise. Its background range only grows to the farthest return seen
@@ -10,24 +10,49 @@ grass behind him, and a moving player never becomes background), except that
   sensor's range): a player later seen there is foreground;
 - a cell whose every return has been closer than its background for `adopt_s` seconds adopts the
   closer range (something static was put there). A player who stands still that long fades into
-  the background, and comes back the moment he moves.
+  the background, and comes back the moment he moves;
+- a cell that flickers is masked: one whose return, after showing its background, keeps coming
+  back to the nearer surface it showed before (within FLICKER_SAME_M: a branch swaying in and out
+  of a beam, a flag, the edge of a post or a table that the beam's footprint half covers).
+  `flicker` counts such returns, decaying with time constant `flicker_tau_s`; a cell above
+  `flicker_max` gives no foreground. A player crossing a beam is seen on it once, at a range the
+  next player crossing it is unlikely to share (counting every return nearer than the background
+  after it, as for leaves at any depth, cost 2 % of the detections in 20 s of open play).
 
 Goal posts and flags are the farthest surface on their beams from the first sweep, so they are
 background at once. A player standing in view at the start is background for that sensor until
-its beams on him see what is behind him: at once if he moves across the view, later if he walks
-straight away from the sensor (the other sensors see him move across theirs).
+its beams on him see what is behind him. `warm_up` (Detector.warm_up) learns from the first
+seconds of a log before its first frame is detected, so players who move within them are found
+from the first frame; one who stands through them is found once he moves.
 
-A return more than `margin_m` closer than its cell's background is moving.
+A return more than `margin_m` closer than its cell's background is moving. A sensor that gives two
+returns a beam (strongest and last: the VLP-16 of the nebula recording does) has two background
+surfaces per cell, learned from each cell's nearest and farthest return: a return on neither is
+moving (a player in front of a net, or behind it).
+
+A sensor that moves (on a vehicle, a swaying or knocked pole) sees a different range image every
+sweep, and everything in it would be foreground. A still sensor never sees beyond its background
+but where a player it had learned as background stepped away; a moving one sees beyond it on every
+surface that shifted. A sensor whose returns beyond their cells' background (by the margin) are
+more than `motion_far_share` of those on seen cells, and a tenth of those off the background either
+way, in `motion_sweeps` sweeps running is judged moving from then on: its returns give no
+foreground, and `judgements()` reports it, with how far its sweep then lay from its first (a
+small_gicp GICP registration). A sensor moving over a flat, featureless floor sees the same
+ranges: its motion changes nothing the background uses.
+
 Memory is a few arrays of the image size per sensor, whatever the length of the log.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
+import small_gicp
 
 _TWO_PI = 2.0 * np.pi
+FLICKER_SAME_M = 0.15  # a near return this close to the cell's previous one is the same surface again
 
 
 @dataclass(frozen=True)
@@ -118,13 +143,27 @@ def cell_index(layout: ImageLayout, sensor_points: np.ndarray, ring: np.ndarray)
 
 
 class RangeBackground:
-    """Per-sensor background range images, learned online (see the module docstring)."""
+    """Per-sensor background range images and motion judgements, learned online (see the module
+    docstring)."""
 
-    def __init__(self, margin_m: float = 0.3, adopt_s: float = 20.0, sky_s: float = 0.5, columns: int = 0,
-                 bin_deg: float = 0.35):
+    def __init__(
+        self,
+        margin_m: float = 0.3,
+        adopt_s: float = 20.0,
+        sky_s: float = 0.5,
+        columns: int = 0,
+        bin_deg: float = 0.35,
+        flicker_tau_s: float = 30.0,
+        flicker_max: float = 2.5,
+        motion_far_share: float = 0.01,
+        motion_sweeps: int = 1,
+    ):
         self.margin_m, self.adopt_s, self.sky_s = margin_m, adopt_s, sky_s
         self.columns, self.bin_deg = columns, bin_deg
+        self.flicker = (flicker_tau_s, flicker_max)
+        self.motion_far_share, self.motion_sweeps = motion_far_share, motion_sweeps
         self._state: dict[str, _Image] = {}
+        self._motion: dict[str, _Motion] = {}
 
     def layout(self, sensor: str) -> ImageLayout | None:
         s = self._state.get(sensor)
@@ -135,64 +174,139 @@ class RangeBackground:
         s = self._state.get(sensor)
         return s.bg.reshape(s.layout.rows, s.layout.columns) if s else None
 
+    def flickering(self, sensor: str) -> np.ndarray | None:
+        """(rows, columns) bool: the sensor's cells masked as flickering."""
+        s = self._state.get(sensor)
+        return (s.flicker >= self.flicker[1]).reshape(s.layout.rows, s.layout.columns) if s else None
+
+    def moving_sensor(self, sensor: str) -> bool:
+        m = self._motion.get(sensor)
+        return m is not None and m.moved_ns is not None
+
+    def judgements(self) -> dict[str, dict]:
+        """Per sensor: static (True, False, or None when it had one sweep: nothing to compare),
+        the largest share of its returns beyond the background in a sweep, when it was judged
+        moving (ns, or None) and then how far its sweep lay from its first (m, deg)."""
+        return {s: m.report() for s, m in sorted(self._motion.items())}
+
+    def restart(self) -> None:
+        """Start the log again after a warm-up pass: the learned ranges, flicker and motion
+        judgements stay; the clocks (runs of near returns, last returns, next checks) start over."""
+        for s in self._state.values():
+            for layer in (s.last, s.first):
+                if layer is not None:
+                    layer.near_since[:] = np.inf
+            s.last_hit[:] = 0.0
+            s.last_s = None
+        for m in self._motion.values():
+            m.run = 0
+
     def apply(self, sensor: str, stamp_ns: int, sensor_points: np.ndarray, ring: np.ndarray) -> np.ndarray:
         """Moving mask (N,) bool of one sweep's (N, 3) sensor-frame returns, then learn from the sweep.
 
-        Returns at range 0 or NaN (how drivers mark missing ones) are neither moving nor learned."""
+        Returns at range 0 or NaN (how drivers mark missing ones) are neither moving nor learned;
+        a sensor judged moving gives no moving returns and teaches nothing."""
+        none = np.zeros(len(sensor_points), bool)
         s = self._state.get(sensor)
         if s is None:
             ok = azimuth_range(sensor_points)[1] > 0
             if not ok.any():
-                return np.zeros(len(sensor_points), bool)
+                return none
             layout = learn_layout(sensor_points[ok], ring[ok], self.columns, self.bin_deg)
             s = self._state[sensor] = _Image(layout, stamp_ns)
-        elif s.layout.spinning and len(ring) and int(ring.max()) >= s.layout.rows:
+            self._motion[sensor] = _Motion(sensor_points[ok], stamp_ns)
+        elif self._motion[sensor].moved_ns is not None:
+            return none
+        if s.layout.spinning and len(ring) and int(ring.max()) >= s.layout.rows:
             s.grow(int(ring.max()) + 1, stamp_ns, self.sky_s)
         cell, r = cell_index(s.layout, sensor_points, ring)
         ok = r > 0
         if not ok.all():
             cell, r = cell[ok], r[ok]
-        moving = r < s.bg[cell] - self.margin_m
-        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s)
+        if self._motion[sensor].judge(
+            s.beyond(cell, r, self.margin_m), self.motion_far_share, self.motion_sweeps, stamp_ns, sensor_points
+        ):
+            return none
+        moving = s.moving(cell, r, self.margin_m) & (s.flicker[cell] < self.flicker[1])
+        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker)
         if ok.all():
             return moving
-        out = np.zeros(len(ok), bool)
-        out[ok] = moving
-        return out
+        none[ok] = moving
+        return none
 
 
-class _Image:
-    """bg: background range per cell (0 = never seen, inf = sky); near_since: start (s) of the
-    cell's current run of returns closer than the background (inf: none); last_hit: time (s) of
-    its latest return. Times are float32 seconds from the sensor's first sweep."""
+class _Motion:
+    """One sensor's motion judgement: its first sweep (thinned to VOXEL_M) to measure how far a
+    moving sweep lies from it, and the run of sweeps that saw beyond the background."""
 
-    def __init__(self, layout: ImageLayout, t0_ns: int):
-        self.layout = layout
-        self.t0_ns = t0_ns
-        self.bg = np.zeros(layout.cells, np.float32)
-        self.near_since = np.full(layout.cells, np.inf, np.float32)
-        self.last_hit = np.zeros(layout.cells, np.float32)
+    VOXEL_M = 0.3  # registration resolution: a few thousand points of a 100k-point sweep
+    BEYOND_OF_CHANGED = 0.1
 
-    def grow(self, rows: int, stamp_ns: int, sky_s: float) -> None:
-        """More rings than the first sweep showed: its top rings had no returns, and have had none
-        since, so they are sky once the sensor has run for sky_s."""
-        L = self.layout
-        extra = (rows - L.rows) * L.columns
-        phase = np.concatenate([L.phase, np.full(rows - L.rows, float(np.median(L.phase)))])
-        self.layout = ImageLayout(True, rows, L.columns, phase, L.bin_rad, L.el0_rad)
-        far = np.inf if (stamp_ns - self.t0_ns) * 1e-9 >= sky_s else 0.0
+    def __init__(self, points: np.ndarray, stamp_ns: int):
+        self.first = small_gicp.voxelgrid_sampling(
+            small_gicp.PointCloud(np.ascontiguousarray(points, np.float64)), self.VOXEL_M
+        ).points()[:, :3]  # registered only if it moves
+        self.latest_ns = stamp_ns  # sweeps up to this one have been judged (a warm-up's replay is not)
+        self.compared, self.run = 0, 0
+        self.worst_share = 0.0
+        self.moved_ns: int | None = None
+        self.offset = (0.0, 0.0)
+
+    def judge(
+        self, shares: tuple[float, float] | None, max_share: float, sweeps: int, stamp_ns: int, points: np.ndarray
+    ) -> bool:
+        """Whether the sensor is judged moving with this sweep (shares: of its returns on seen
+        cells, those beyond the background and those nearer; None: no seen cell to compare). A
+        sweep counts when more than max_share of its returns lie beyond, and they are more than
+        BEYOND_OF_CHANGED of those off the background either way (players only come nearer)."""
+        if shares is None or stamp_ns <= self.latest_ns:
+            return False
+        self.latest_ns = stamp_ns
+        beyond, nearer = shares
+        self.compared += 1
+        self.worst_share = max(self.worst_share, beyond)
+        moved = beyond > max_share and beyond > self.BEYOND_OF_CHANGED * (beyond + nearer)
+        self.run = self.run + 1 if moved else 0
+        if self.run < sweeps:
+            return False
+        self.moved_ns = stamp_ns
+        ok = np.isfinite(points).all(1) & (np.abs(points).sum(1) > 0)
+        src, _ = small_gicp.preprocess_points(np.ascontiguousarray(points[ok], np.float64), self.VOXEL_M)
+        ref, tree = small_gicp.preprocess_points(self.first, self.VOXEL_M)
+        if src.size() > 10 and ref.size() > 10:  # small_gicp warns on stderr below that
+            T = small_gicp.align(
+                ref, src, tree, np.eye(4), registration_type="GICP", max_correspondence_distance=2.0, max_iterations=50
+            ).T_target_source
+            angle = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1)))
+            self.offset = (float(np.linalg.norm(T[:3, 3])), float(angle))
+        return True
+
+    def report(self) -> dict:
+        static = None if self.compared == 0 else self.moved_ns is None
+        return {
+            "static": static,
+            "max_beyond_share": round(self.worst_share, 4),
+            "moved_at_ns": self.moved_ns,
+            "offset_m": round(self.offset[0], 3),
+            "offset_deg": round(self.offset[1], 3),
+        }
+
+
+class _Layer:
+    """One background surface per cell. bg: its range (0 = never seen, inf = sky); near_since:
+    start (s) of the cell's current run of returns closer than it (inf: none)."""
+
+    def __init__(self, cells: int):
+        self.bg = np.zeros(cells, np.float32)
+        self.near_since = np.full(cells, np.inf, np.float32)
+
+    def grow(self, extra: int, far: float) -> None:
         self.bg = np.concatenate([self.bg, np.full(extra, far, np.float32)])
         self.near_since = np.concatenate([self.near_since, np.full(extra, np.inf, np.float32)])
-        self.last_hit = np.concatenate([self.last_hit, np.zeros(extra, np.float32)])
 
-    def learn(self, cell: np.ndarray, r: np.ndarray, stamp_ns: int, margin: float, adopt_s: float,
-              sky_s: float) -> None:
-        """Update from one sweep's (N,) cells and ranges (see the module docstring)."""
-        now = np.float32((stamp_ns - self.t0_ns) * 1e-9)
-        far = np.full(self.layout.cells, -np.inf, np.float32)
-        np.maximum.at(far, cell, r)  # farthest return of each cell in this sweep
-        u = np.flatnonzero(far > -np.inf)
-        f, b = far[u], self.bg[u]
+    def learn(self, u: np.ndarray, f: np.ndarray, now: np.float32, margin: float, adopt_s: float) -> np.ndarray:
+        """Update cells u (K,) from their ranges f (K,) this sweep; returns which were near (K,)."""
+        b = self.bg[u]
         near = f < b - margin
         seen = u[~near]
         self.bg[seen] = np.maximum(b[~near], f[~near])
@@ -202,5 +316,105 @@ class _Image:
         adopt = now - ns >= adopt_s
         self.bg[un[adopt]] = f[near][adopt]
         self.near_since[un] = np.where(adopt, np.inf, ns)
+        return near
+
+
+class _Image:
+    """A sensor's range image: two background layers, `last` learned from each cell's farthest
+    return of a sweep and `first` from its nearest. For a sensor with one return a beam they are
+    the same surface, and `first` is None (nothing to keep twice) until a sweep shows a cell with
+    two returns a margin apart; then it starts as a copy of `last`, and is a partial obstruction
+    seen every sweep: a net, a fence, glass, a beam's footprint half on an edge. last_hit: time
+    (s) of each cell's latest return; flicker: its decaying count of flicker returns; near_r: its
+    last near return's range; was_near: whether its last return was near. Times are float32
+    seconds from the sensor's first sweep."""
+
+    def __init__(self, layout: ImageLayout, t0_ns: int):
+        self.layout = layout
+        self.t0_ns = t0_ns
+        self.last, self.first = _Layer(layout.cells), None
+        self.last_hit = np.zeros(layout.cells, np.float32)
+        self.flicker = np.zeros(layout.cells, np.float32)
+        self.near_r = np.zeros(layout.cells, np.float32)
+        self.was_near = np.zeros(layout.cells, bool)
+        self.last_s: float | None = None
+
+    @property
+    def bg(self) -> np.ndarray:
+        return self.last.bg
+
+    def beyond(self, cell: np.ndarray, r: np.ndarray, margin: float) -> tuple[float, float] | None:
+        """The shares of returns (cells (N,), ranges (N,)) on seen, not sky, cells that lie more
+        than margin beyond the background and nearer than it; None when there are none."""
+        b = self.last.bg[cell]
+        seen = (b > 0) & (b < np.inf)
+        n = int(seen.sum())
+        if not n:
+            return None
+        return float((r[seen] > b[seen] + margin).sum()) / n, float((r[seen] < b[seen] - margin).sum()) / n
+
+    def moving(self, cell: np.ndarray, r: np.ndarray, margin: float) -> np.ndarray:
+        """(N,) whether each return (cells (N,), ranges (N,)) is on neither background surface:
+        more than margin nearer than the `first` surface, or between the two. A cell never seen
+        gives no moving return (its first return teaches it)."""
+        last = self.last.bg[cell]
+        if self.first is None:
+            return (last > 0) & (r < last - margin)
+        first = self.first.bg[cell]
+        return (last > 0) & ((r < first - margin) | ((r > first + margin) & (r < last - margin)))
+
+    def grow(self, rows: int, stamp_ns: int, sky_s: float) -> None:
+        """More rings than the first sweep showed: its top rings had no returns, and have had none
+        since, so they are sky once the sensor has run for sky_s."""
+        L = self.layout
+        extra = (rows - L.rows) * L.columns
+        phase = np.concatenate([L.phase, np.full(rows - L.rows, float(np.median(L.phase)))])
+        self.layout = ImageLayout(True, rows, L.columns, phase, L.bin_rad, L.el0_rad)
+        far = np.inf if (stamp_ns - self.t0_ns) * 1e-9 >= sky_s else 0.0
+        self.last.grow(extra, far)
+        if self.first is not None:
+            self.first.grow(extra, far)
+        self.last_hit = np.concatenate([self.last_hit, np.zeros(extra, np.float32)])
+        self.flicker = np.concatenate([self.flicker, np.zeros(extra, np.float32)])
+        self.near_r = np.concatenate([self.near_r, np.zeros(extra, np.float32)])
+        self.was_near = np.concatenate([self.was_near, np.zeros(extra, bool)])
+
+    def learn(
+        self,
+        cell: np.ndarray,
+        r: np.ndarray,
+        stamp_ns: int,
+        margin: float,
+        adopt_s: float,
+        sky_s: float,
+        flicker: tuple[float, float],
+    ) -> None:
+        """Update from one sweep's (N,) cells and ranges (see the module docstring)."""
+        now = np.float32((stamp_ns - self.t0_ns) * 1e-9)
+        far = np.full(self.layout.cells, -np.inf, np.float32)
+        np.maximum.at(far, cell, r)  # farthest return of each cell in this sweep
+        u = np.flatnonzero(far > -np.inf)
+        f = far[u]
+        if self.first is None and len(cell) > len(u):  # some cell has two returns: are they apart?
+            close = np.full(self.layout.cells, np.inf, np.float32)
+            np.minimum.at(close, cell, r)
+            if (close[u] < f - margin).any():
+                self.first = copy.deepcopy(self.last)
+        if self.first is not None:
+            close = np.full(self.layout.cells, np.inf, np.float32)
+            np.minimum.at(close, cell, r)  # the nearest return of each cell in this sweep
+            self.first.learn(u, close[u], now, margin, adopt_s)
+        near = self.last.learn(u, f, now, margin, adopt_s)
+        again = near & ~self.was_near[u] & (np.abs(f - self.near_r[u]) < FLICKER_SAME_M)
+        tau = flicker[0]
+        if self.last_s is not None:
+            self.flicker *= np.float32(np.exp(-max(float(now) - self.last_s, 0.0) / tau))
+        self.flicker[u[again]] += 1.0
+        self.near_r[u[near]] = f[near]
+        self.was_near[u] = near
+        self.last_s = float(now)
         self.last_hit[u] = now
-        self.bg[self.last_hit < now - sky_s] = np.inf
+        sky = self.last_hit < now - sky_s
+        self.last.bg[sky] = np.inf
+        if self.first is not None:
+            self.first.bg[sky] = np.inf

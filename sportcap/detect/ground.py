@@ -1,0 +1,51 @@
+"""The ground under the activity zone where it is not the venue's floor: banks, ramps and slopes.
+
+The venue frame puts the floor at z = 0 (sportcap calibrate levels every sensor on it). Around a
+pitch the ground may rise: a bank, a ramp to the stands, a sloped verge. A player on it would be
+cut at the wrong height and measured too tall, and its own returns, high above z = 0, would pass
+the ground cut. The grid holds, per `cell_m` square of the zone, the lowest return the background
+model keeps as static; where that lies more than `raise_m` above the floor the ground is there,
+elsewhere it is the floor (z = 0, so a flat venue costs nothing but the learning).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class GroundGrid:
+    """zone: (K, 2) polygon (its bounding box is gridded)."""
+
+    def __init__(self, zone: np.ndarray, cell_m: float = 1.0, raise_m: float = 0.15):
+        zone = np.asarray(zone, np.float64)
+        self.lo = zone.min(0)
+        self.cell_m, self.raise_m = cell_m, raise_m
+        self.shape = tuple(int(v) for v in np.ceil((zone.max(0) - self.lo) / cell_m).astype(int) + 1)
+        self.low = np.full(self.shape, np.inf, np.float32)
+        self._raised: np.ndarray | None = None  # low where raised, else 0; None while all is floor
+
+    def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ij = np.floor((xy - self.lo) / self.cell_m).astype(np.int64)
+        inside = (ij >= 0).all(1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
+        return ij[:, 0], ij[:, 1], inside
+
+    def learn(self, static_points: np.ndarray) -> None:
+        """Lower each cell to the lowest of these (N, 3) static venue-frame returns in it."""
+        i, j, inside = self._cells(static_points[:, :2])
+        np.minimum.at(self.low, (i[inside], j[inside]), static_points[inside, 2].astype(np.float32))
+        raised = np.isfinite(self.low) & (self.low > self.raise_m)
+        self._raised = np.where(raised, self.low, 0.0).astype(np.float32) if raised.any() else None
+
+    @property
+    def flat(self) -> bool:
+        """Whether the ground is the floor everywhere seen so far."""
+        return self._raised is None
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """(N,) float32 ground height under each (N, 3) venue-frame point (0 outside the grid)."""
+        if self._raised is None:
+            return np.zeros(len(points), np.float32)
+        i, j, inside = self._cells(points[:, :2])
+        out = np.zeros(len(points), np.float32)
+        out[inside] = self._raised[i[inside], j[inside]]
+        return out
