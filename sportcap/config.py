@@ -5,10 +5,17 @@ A schema is plain Python data:
 - `float` (any number, returned as float), `int`, `str`, `bool`: a value of that type;
 - `Number(lo, hi, integer=False)`: a number within [lo, hi];
 - `Choice(values)`: one of the given values;
-- `[spec]`: a list whose items all match `spec`; `ListOf(spec, min_len)` for a minimum length;
+- `[spec]`: a list whose items all match `spec`; `ListOf(spec, min_len, max_len)` for its length;
 - `{key: spec}`: a mapping with exactly these keys; every key is required unless its spec is
   `Optional(spec, default)`; unknown keys are errors (with a difflib suggestion);
-- `Variant(key, {value: mapping schema})`: a mapping whose schema is picked by one of its keys.
+- `Variant(key, {value: mapping schema})`: a mapping whose schema is picked by one of its keys;
+- `Nullable(spec)`: `null` or a value matching `spec`.
+
+Settings (the pipeline's, the analytics') are frozen dataclasses, and their fields are the schema:
+`from_mapping(cls, mapping, source, path)` checks a YAML mapping of overrides against the field
+types (bool, int, float, str, `X | None`, tuples, nested setting dataclasses) and the bounds and
+choices a field declares with `setting(default, lo, hi, choices=...)`, and returns `cls` with the
+overrides applied: a key left out keeps the dataclass's default, so no default is written twice.
 
 A file may start from another: `base: other.yaml` (relative to the file) takes that file's top-level
 sections, and the sections this file names replace them whole.
@@ -19,9 +26,13 @@ the problem, e.g. `configs/sensors/x.yaml: sensors[2].pose.yaw_deg: expected a n
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
+import math
 import os
 import re
+import types
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,6 +74,14 @@ class Choice:
 class ListOf:
     item: Any
     min_len: int = 0
+    max_len: int | None = None
+
+
+@dataclass(frozen=True)
+class Nullable:
+    """`null` (None) or a value matching `spec`."""
+
+    spec: Any
 
 
 @dataclass(frozen=True)
@@ -155,6 +174,8 @@ def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, 
 
 def validate(value: Any, schema: Any, source: str, path: str = "") -> Any:
     """`value` checked against `schema` (see the module docstring); errors name `source` and `path`."""
+    if isinstance(schema, Nullable):
+        return None if value is None else validate(value, schema.spec, source, path)
     if isinstance(schema, Variant):
         _expect(isinstance(value, dict), value, "a mapping", source, path)
         if schema.key not in value:
@@ -170,6 +191,8 @@ def validate(value: Any, schema: Any, source: str, path: str = "") -> Any:
         _expect(isinstance(value, list), value, "a list", source, path)
         if len(value) < schema.min_len:
             raise error(source, path, f"expected at least {schema.min_len} item(s), got {len(value)}")
+        if schema.max_len is not None and len(value) > schema.max_len:
+            raise error(source, path, f"expected at most {schema.max_len} item(s), got {len(value)}")
         return [validate(v, schema.item, source, f"{path}[{i}]") for i, v in enumerate(value)]
     if isinstance(schema, Choice):
         if value not in schema.values:
@@ -214,6 +237,8 @@ def _number(value: Any, spec: Number, source: str, path: str) -> float | int:
         raise error(source, path, f"expected {kind}, got '{value}' (YAML reads this as text: write e.g. 1.0e-3)")
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     _expect(ok and (not spec.integer or isinstance(value, int)), value, kind, source, path)
+    if not math.isfinite(value):  # YAML's .nan and .inf are floats, and NaN fails no comparison
+        raise error(source, path, f"expected {kind}, got {value} (not a finite number)")
     if not spec.lo <= value <= spec.hi:
         raise error(source, path, f"expected {kind} in [{spec.lo:g}, {spec.hi:g}], got {value:g}")
     return int(value) if spec.integer else float(value)
@@ -240,3 +265,75 @@ def _describe(value: Any) -> str:
 
 def _key(path: str, key: str) -> str:
     return f"{path}.{key}" if path else str(key)
+
+
+# --------------------------------------------------------------------------------------------
+# Settings dataclasses as schemas
+
+
+def setting(default: Any, lo: float = -math.inf, hi: float = math.inf, choices: tuple | None = None) -> Any:
+    """A settings dataclass field: its default, and the bounds [lo, hi] (numbers) or the choices
+    (text) a config value must keep to."""
+    return dataclasses.field(default=default, metadata={"lo": lo, "hi": hi, "choices": choices})
+
+
+def schema_for(cls: type) -> dict:
+    """The schema of settings dataclass `cls`: every field optional, typed by its annotation."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: Optional(_field_spec(hints[f.name], f.metadata, cls)) for f in dataclasses.fields(cls) if f.init}
+
+
+def _field_spec(hint: Any, meta: Any, cls: type) -> Any:
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType) and type(None) in args:
+        (inner,) = [a for a in args if a is not type(None)]
+        return Nullable(_field_spec(inner, meta, cls))
+    if dataclasses.is_dataclass(hint):
+        return schema_for(hint)
+    if origin is tuple:
+        items = {_field_spec(a, meta, cls) for a in args if a is not Ellipsis}
+        if len(items) != 1:
+            raise TypeError(f"{cls.__name__}: tuple fields hold one kind of item")
+        (item,) = items
+        return ListOf(item) if Ellipsis in args else ListOf(item, len(args), len(args))
+    if hint is bool or hint is str:
+        choices = meta.get("choices")
+        return Choice(tuple(choices)) if choices else hint
+    if hint in (int, float):
+        return Number(meta.get("lo", -math.inf), meta.get("hi", math.inf), integer=hint is int)
+    raise TypeError(f"{cls.__name__}: no config schema for fields of type {hint!r}")
+
+
+def from_mapping(cls: type, mapping: Any, source: str, path: str = "") -> Any:
+    """`cls` with the overrides in `mapping` (None: none) checked and applied; errors name `source`
+    and the dotted key. A ValueError the dataclass raises on a combination of values (its
+    __post_init__) becomes a ConfigError naming `source` and `path`."""
+    checked = validate({} if mapping is None else mapping, schema_for(cls), source, path)
+    return _build(cls, checked, source, path)
+
+
+def _build(cls: type, values: dict, source: str, path: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name, value in values.items():
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            value = _build(hint, value, source, _key(path, name))
+        elif isinstance(value, list):
+            value = tuple(value)
+        kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except ConfigError:
+        raise
+    except ValueError as e:
+        raise error(source, path, str(e)) from None
+
+
+def to_mapping(settings: Any) -> dict:
+    """A settings dataclass as plain YAML-ready data (tuples as lists), nested sections included."""
+    out = {}
+    for f in dataclasses.fields(settings):
+        v = getattr(settings, f.name)
+        out[f.name] = to_mapping(v) if dataclasses.is_dataclass(v) else list(v) if isinstance(v, tuple) else v
+    return out
