@@ -16,12 +16,13 @@ from sportcap.formats import lidar_mcap as lm
 from sportcap.formats.lidar_mcap import (
     LidarLogError,
     LidarMcapWriter,
-    SensorFrame,
-    SensorPose,
     read,
     read_poses,
     sweep_count,
 )
+from sportcap.formats.lidar_mcap.pointcloud import _CloudEncoder
+from sportcap.formats.lidar_mcap.schema import _POINT_FIELDS
+from sportcap.records import SensorFrame, SensorPose
 
 S = 1_000_000_000
 
@@ -78,8 +79,9 @@ def assert_same(a: SensorFrame, b: SensorFrame):
 
 
 def collect(path):
+    """The sweeps and the problems' lines; read() hands on_error Problem records."""
     errors = []
-    return list(read(path, on_error=errors.append)), errors
+    return list(read(path, on_error=lambda p: errors.append(str(p)))), errors
 
 
 @pytest.fixture(scope="module")
@@ -156,13 +158,13 @@ def test_cdr_matches_mcap_ros2_serializer():
     encode = serialize_dynamic("sensor_msgs/msg/PointCloud2", lm.POINTCLOUD2_DEFINITION)["sensor_msgs/msg/PointCloud2"]
     data = bytes(range(22)) * 3
     for frame_id in ("a", "north", "abcd"):  # every string padding case
-        enc = lm._CloudEncoder(frame_id, lm._POINT_FIELDS, 22)
+        enc = _CloudEncoder(frame_id, _POINT_FIELDS, 22)
         ours = b"".join(bytes(p) for p in enc.parts(12 * S + 345, 3, data))
         theirs = encode(
             {
                 "header": {"stamp": {"sec": 12, "nanosec": 345}, "frame_id": frame_id},
                 "height": 1, "width": 3,
-                "fields": [{"name": n, "offset": o, "datatype": d, "count": 1} for n, o, d in lm._POINT_FIELDS],
+                "fields": [{"name": n, "offset": o, "datatype": d, "count": 1} for n, o, d in _POINT_FIELDS],
                 "is_bigendian": False, "point_step": 22, "row_step": 66, "data": data, "is_dense": True,
             }
         )
@@ -411,7 +413,7 @@ def test_foxglove_pointcloud_protobuf(tmp_path, monkeypatch):
     assert (got[0].sensor, got[0].stamp_ns) == ("lidar_p", 3 * S + 500)
     assert np.array_equal(got[0].points, xyz + np.array([0, 0, 1], np.float32))
 
-    monkeypatch.setattr(lm, "_protobuf_decoder", lambda: None)
+    monkeypatch.setattr("sportcap.formats.lidar_mcap.reader._protobuf_decoder", lambda: None)
     got, errors = collect(path)
     assert got == [] and len(errors) == 1 and "foxglove-schemas-protobuf" in errors[0] and "/lidar/p/points" in errors[0]
 
@@ -421,7 +423,9 @@ def test_bad_messages_unknown_schemas_and_disorder_are_reported(tmp_path):
 
     encode = serialize_dynamic(POINTCLOUD2, lm.POINTCLOUD2_DEFINITION)[POINTCLOUD2]
     fields = [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)]
-    good = [(t * S, encode(cloud_msg("a", t * S, fields, 12, np.full((5, 3), t, np.float32).tobytes()))) for t in (1, 3, 2)]
+    # logged in time order, their header stamps not: read in log-time order, the stamps reported
+    good = [(k * S, encode(cloud_msg("a", t * S, fields, 12, np.full((5, 3), t, np.float32).tobytes())))
+            for k, t in zip((1, 2, 3), (1, 3, 2))]
     short = encode(cloud_msg("a", 4 * S, fields, 12, bytes(12 * 4), width=5))  # 5 points, data for 4
     path = raw_log(
         str(tmp_path / "mixed.mcap"),
@@ -442,6 +446,37 @@ def test_bad_messages_unknown_schemas_and_disorder_are_reported(tmp_path):
     assert "/lidar/a/points: undecodable message skipped (1x5 points of 12 bytes" in text
     assert "/lidar/a/points: 2 more undecodable messages skipped" in text
     assert "camera" not in text  # not a LiDAR topic: ignored quietly
+
+
+def test_labels_of_the_wrong_length_are_reported_and_the_sweep_kept(tmp_path):
+    """A labels message whose rows do not match its points message: one damage problem naming the
+    labels topic, the sweep read without labels, nothing raised out of read() (a regression test)."""
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    encode = serialize_dynamic(POINTCLOUD2, lm.POINTCLOUD2_DEFINITION)[POINTCLOUD2]
+    xyz = np.arange(15, dtype=np.float32).reshape(5, 3)
+    points = encode(cloud_msg("a", 2 * S, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], 12, xyz.tobytes()))
+    labels = encode(cloud_msg("a", 2 * S, [("player", 0, 3), ("part", 2, 3)], 4, bytes(4 * 4)))  # 4 rows
+    schema = lm.POINTCLOUD2_DEFINITION.encode()
+    path = raw_log(str(tmp_path / "labels.mcap"), [
+        ("/lidar/a/labels", POINTCLOUD2, "ros2msg", schema, "cdr", [(2 * S, labels)]),
+        ("/lidar/a/points", POINTCLOUD2, "ros2msg", schema, "cdr", [(2 * S, points)]),
+    ])
+    problems = []
+    got = list(read(path, on_error=problems.append))
+    assert [(f.sensor, f.stamp_ns, f.labels) for f in got] == [("a", 2 * S, None)]
+    assert np.array_equal(got[0].points, xyz)
+    assert [(p.kind, p.damaged, p.message) for p in problems] == [
+        ("undecodable", True, "/lidar/a/labels: undecodable message skipped (4 label rows for 5 points)")]
+
+
+def test_bench_codec_part_agrees_with_mcap_ros2(capsys):
+    """tools/bench_mcap.py's codec comparison runs, and checks ours against mcap_ros2 as it goes."""
+    from conftest import load_tool
+
+    load_tool("bench_mcap").main(["--only", "codec", "--points", "640", "--codec-repeats", "3"])
+    out = capsys.readouterr().out
+    assert "one 640-point PointCloud2" in out and "decode: mcap_ros2 / ours" in out
 
 
 def test_labels_wait_for_their_points_and_frames_without_labels_pass(tmp_path):
@@ -490,7 +525,7 @@ def test_not_an_mcap_file(tmp_path):
     with pytest.raises(LidarLogError, match=f"{path}: not an MCAP file"):
         list(read(path))
     errors = []
-    assert list(read(path, errors.append)) == [] and len(errors) == 1 and str(path) in errors[0]
+    assert list(read(path, errors.append)) == [] and len(errors) == 1 and str(path) in str(errors[0])
     with pytest.raises(LidarLogError, match=str(path)):
         read_poses(path)
 

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import os
+import struct
 from pathlib import Path
 
 from sportcap.errors import InputError
@@ -96,7 +97,7 @@ def _ros_mcap(path: Path) -> bool:
             if header.library.startswith(lidar_mcap._LIBRARY):
                 return False
             summary = reader.get_summary()
-    except (McapError, OSError, ValueError, EOFError):
+    except (McapError, OSError, ValueError, EOFError, struct.error):
         return False  # a damaged file: lidar_mcap's tolerant reader says what is wrong
     if summary is None:
         return header.profile in ("ros1", "ros2")
