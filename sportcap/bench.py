@@ -11,6 +11,7 @@ import torch
 from sportcap.body.lbs import rotation_angle_deg
 from sportcap.body.model import load_body_model
 from sportcap.body.swing_twist import SolverLayout, solve_pose
+from sportcap.errors import ConfigError
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -75,61 +76,17 @@ def bench_samples(seconds: float = 20.0, workers=(0, 2)) -> list[dict]:
     return rows
 
 
-def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner"), duration_s: float = 60.0, players: int | None = None) -> list[dict]:
-    """Our detector + tracker against the naive baseline (DBSCAN + frame-to-frame Hungarian) on
-    simulated sessions (seeds the tests never use), both scored against the ground truth.
+def bench_tracking(workdir, seeds=(101, 102), scenarios=("open", "corner", "basketball"), duration_s: float = 60.0,
+                   players: int | None = None, config: str | None = None) -> list[dict]:
+    """Our detector + tracker against the naive baseline per case (scenario and rig), on
+    simulated sessions of seeds the tests never use: sportcap.track.benchmark."""
+    from sportcap.errors import ConfigError
+    from sportcap.track import benchmark
 
-    Sessions are simulated once into workdir and reused while the simulator's version is the same. Both trackers see the same frames and the
-    same foreground points; frames/s counts detection + tracking only.
-    """
-    from pathlib import Path
-
-    from sportcap import evaluate
-    from sportcap.detect import Detector
-    from sportcap.ingest import frames
-    from sportcap.process import PipelineConfig
-    from sportcap.sim.session import SimConfig, is_current, simulate
-    from sportcap.track import Tracker
-    from sportcap.track.baseline import BaselineTracker, dbscan_detections
-    from sportcap.venue import load_venue
-
-    torch.set_num_threads(1)
-    rows = []
-    cfg = PipelineConfig.load()
-    for scenario in scenarios:
-        for seed in seeds:
-            n = players or (12 if scenario == "corner" else 25)
-            session = Path(workdir) / f"{scenario}-{n}p-{duration_s:g}s-seed{seed}"
-            if not is_current(session):
-                print(f"simulating {session.name} ...")
-                simulate(SimConfig(players=n, duration_s=duration_s, seed=seed, scenario=scenario), session, progress=False)
-            detector, ours, base = Detector(load_venue(cfg.venue), cfg.detector), Tracker(cfg.tracker), BaselineTracker()
-            out = {"ours": ([], [], [], 0.0), "baseline": ([], [], [], 0.0)}
-            for k, frame in enumerate(frames(session / "session.mcap")):
-                t0 = time.perf_counter()
-                predicted = ours.predict(frame.observed_ns)[1] if k else None
-                det = detector.detect(frame, predicted)
-                t1 = time.perf_counter()
-                mine = ours.update(det.detections)
-                t2 = time.perf_counter()
-                theirs = base.update(dbscan_detections(det.moving_points, frame.observed_ns))
-                t3 = time.perf_counter()
-                for name, tracks, dt in (("ours", mine, t2 - t0), ("baseline", theirs, (t1 - t0) + (t3 - t2))):
-                    ts, ids, pos, total = out[name]
-                    ts.append(frame.observed_ns)
-                    ids.append(np.array([t.track_id for t in tracks], np.int64))
-                    pos.append(np.array([t.position for t in tracks], np.float64).reshape(-1, 3))
-                    out[name] = (ts, ids, pos, total + dt)
-            gt = evaluate.read(session / "gt.npz")
-            for name, (ts, ids, pos, total) in out.items():
-                pred = evaluate.TrackSet(np.array(ts, np.int64), ids, pos, "points")
-                s = evaluate.summary_json(evaluate.evaluate(gt, pred))
-                rows.append({"scenario": scenario, "seed": seed, "tracker": name, **s, "frames_per_s": len(ts) / total})
-    print(f"{'scenario':8s} {'seed':>5s} {'tracker':9s} {'MOTA':>6s} {'IDF1':>6s} {'HOTA':>6s} {'DetA':>6s} {'AssA':>6s} {'IDs':>5s} {'FP':>6s} {'FN':>6s} {'fps':>6s}")
-    for r in rows:
-        print(f"{r['scenario']:8s} {r['seed']:5d} {r['tracker']:9s} {r['mota']:6.3f} {r['idf1']:6.3f} {r['hota']:6.3f} {r['deta']:6.3f} "
-              f"{r['assa']:6.3f} {r['num_switches']:5d} {r['num_false_positives']:6d} {r['num_misses']:6d} {r['frames_per_s']:6.1f}")
-    return rows
+    unknown = [c for c in scenarios if c not in benchmark.CASES]
+    if unknown:
+        raise ConfigError(f"bench tracking: unknown case {unknown[0]!r} (known: {', '.join(benchmark.CASES)})")
+    return benchmark.bench_tracking(workdir, tuple(seeds), tuple(scenarios), duration_s, players, config)
 
 
 CONFIG_BASELINE = "config:"  # + a pipeline config's name or path
@@ -160,12 +117,12 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     from pathlib import Path
 
     from sportcap.allocator import ENV
-    from sportcap.process import PipelineConfig, process
+    from sportcap.process import IngestConfig, PipelineConfig, process
     from sportcap.sim.session import SimConfig, is_current, simulate
 
     other = baseline.removeprefix(CONFIG_BASELINE) if baseline.startswith(CONFIG_BASELINE) else None
     if other is None and baseline not in _NAMED_BASELINES:
-        raise ValueError(f"bench pipeline: unknown baseline {baseline!r} (known: {', '.join(PIPELINE_BASELINES)})")
+        raise ConfigError(f"bench pipeline: unknown baseline {baseline!r} (known: {', '.join(PIPELINE_BASELINES)})")
     torch.set_num_threads(threads)
     session = Path(workdir) / f"open-{players}p-{duration_s:g}s-seed{seed}-val"
     if not is_current(session):
@@ -189,14 +146,15 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
 
     # the variant first, its baseline second: each returns the run's summary
     if baseline == "main-thread":
-        variants = {"read ahead": in_process(cfg if cfg.read_ahead else dataclasses.replace(cfg, read_ahead=PipelineConfig.read_ahead)),
-                    "main thread": in_process(dataclasses.replace(cfg, read_ahead=0))}
+        ahead = cfg.ingest.read_ahead or IngestConfig.read_ahead
+        variants = {"read ahead": in_process(dataclasses.replace(cfg, ingest=dataclasses.replace(cfg.ingest, read_ahead=ahead))),
+                    "main thread": in_process(dataclasses.replace(cfg, ingest=dataclasses.replace(cfg.ingest, read_ahead=0)))}
     elif baseline == "system-allocator":
         variants = {"kept memory": in_child("keep"), "system": in_child("system")}
     else:
         variants = {Path(config or "default").stem: in_process(cfg), Path(other).stem: in_process(PipelineConfig.load(other))}
         if len(variants) < 2:
-            raise ValueError(f"bench pipeline: the config and its baseline {other!r} have the same name")
+            raise ConfigError(f"bench pipeline: the config and its baseline {other!r} have the same name")
     rows, outputs = [], []
     print(f"{session.name}, pipeline config {config or 'default'}, {threads} torch thread(s), baseline {baseline}, alternated {repeats} times")
     print(f"{'variant':>12s} {'run':>4s} {'frames/s':>9s}  ms a frame")
@@ -232,6 +190,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
     library clips as captured (the floor: a planted foot does not move, running has flight
     phases), and for a session's players (`plan` of a `sportcap simulate` config)."""
     from sportcap.sim.animate import foot_skate, select_clips
+    from sportcap.sim.play import SPORT
     from sportcap.sim.session import SimConfig, load_motions, plan, split_clips
     from sportcap.venue import load_venue
 
@@ -245,8 +204,7 @@ def bench_motion(seed: int = 201, scenario: str = "open", players: int = 22, dur
         return foot_skate(J, dt), np.linalg.norm(np.gradient(pelvis[..., :2], dt, axis=1), axis=-1)
 
     cfg = SimConfig(players=players, duration_s=duration_s, seed=seed, scenario=scenario, motion_split=split,
-                    venue="basketball" if scenario == "basketball" else "football",
-                    sensors="basketball-2x-os1-64" if scenario == "basketball" else "football-4x-os1-128")
+                    venue=SPORT[scenario], sensors="basketball-2x-os1-64" if SPORT[scenario] == "basketball" else "football-4x-os1-128")
     venue = load_venue(cfg.venue)
     native = [skate(c.global_orient[None], c.body_pose[None], c.transl[None], c.betas[None], 1.0 / c.fps)
               for c in select_clips(split_clips(load_motions(cfg.motions), split), venue.sport)]

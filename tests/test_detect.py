@@ -170,6 +170,32 @@ def test_raised_arm_is_not_a_second_player():
     assert len(d.n_points) == 1 and abs(d.position[0, 2] - 2.15) < 0.05
 
 
+def test_a_huge_blob_bounds_the_head_peak_search(monkeypatch):
+    """Regression: a vegetated slope at the zone's edge (one component of thousands of points and
+    hundreds of height peaks) took 0.5-3.4 s a frame in the pairwise head search. A frame now
+    evaluates at most split_max_pairs pairs, the smallest components first: players beside the
+    blob are still split when the blob is left unsplit."""
+    import sportcap.detect.cluster as cluster_module
+
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 3, (10_000, 2))  # 49 head-like domes on a 0.45 m grid over shrubs 0.8 m high
+    blob = np.column_stack([xy, np.maximum(0.8, 1.6 - 20.0 * (((xy + 0.225) % 0.45 - 0.225) ** 2).sum(1))])
+    pts = np.concatenate([blob + rng.normal(0, 0.01, blob.shape), person(10.0, 10.0), person(10.5, 10.0)])
+    calls = []
+    dip = cluster_module.head_dip
+    monkeypatch.setattr(cluster_module, "head_dip", lambda *a: calls.append(1) or dip(*a))
+    for cfg in (DetectorConfig(), DetectorConfig(split_max_pairs=1)):
+        counts, calls[:] = {}, []
+        d = find_players(pts, cfg, counts=counts).detections
+        assert len(calls) == counts["split_pairs"] <= cfg.split_max_pairs, (len(calls), counts)
+        beside = np.linalg.norm(d.position[:, :2] - [10.25, 10.0], axis=1) < 1.0
+        assert beside.sum() == 2  # the two players half a metre apart
+    assert counts == {"split_pairs": 1, "split_unsearched": 1}  # the blob left unsplit
+    counts = {}  # the search unbounded, as it was
+    find_players(blob, DetectorConfig(split_max_peaks=10**6, split_max_pairs=10**9, split_max_pair_m=1e9), counts=counts)
+    assert counts["split_pairs"] > 5 * DetectorConfig().split_max_pairs
+
+
 def test_tracker_predictions_split_what_geometry_cannot():
     pts = np.concatenate([person(0.0, 0.0), person(0.28, 0.0)])  # heads too close to be two peaks
     # 0.64 m across, the pair is below the default predicted_min_extent_m (one body's width plus
@@ -233,10 +259,13 @@ def test_predictions_overrule_a_peak_split_that_cuts_off_an_arm():
 
 def test_a_keeper_seen_by_two_points_is_a_low_confidence_detection():
     # Regression (corner seeds 101-104): a keeper in his goal, below the near sensor's view, shows
-    # 2-6 points; at two he was dropped. Two points only extend a track (below high_thresh).
-    d = find_players(np.array([[52.9, 3.1, 1.2], [52.95, 3.15, 1.45]]), DetectorConfig()).detections
-    assert len(d.n_points) == 1 and d.n_points[0] == 2 and 0.1 < d.confidence[0] < 0.5
-    assert len(find_players(np.array([[52.9, 3.1, 1.2]]), DetectorConfig()).detections.n_points) == 0
+    # 2-6 points; at two he was dropped. A far player of a sparse rig (four VLP-16) shows 1-4: one
+    # point is a detection too, of low confidence.
+    pts = np.array([[52.9, 3.1, 1.2], [52.95, 3.15, 1.45]])
+    d = find_players(pts, DetectorConfig()).detections
+    assert len(d.n_points) == 1 and d.n_points[0] == 2 and 0.3 < d.confidence[0] < 0.7
+    one = find_players(pts[:1], DetectorConfig()).detections
+    assert len(one.n_points) == 1 and one.confidence[0] < min(0.4, d.confidence[0])
 
 
 def test_far_player_in_a_few_scan_lines_is_one_detection():
@@ -288,6 +317,9 @@ def test_config_yaml_holds_the_defaults_and_bad_keys_fail():
 # --- simulated sessions -----------------------------------------------------------------------
 
 WARMUP = 10  # frames; the background is learned after one sweep, players standing still then move
+# open play starts from its kick-off formation, held for up to 2 s: standing in view from the first
+# sweep, the players are background until they have moved (sportcap/detect/background.py)
+KICKOFF_WARMUP = 30
 
 
 def _simulate(tmp_path_factory, name, **kw):
@@ -298,7 +330,7 @@ def _simulate(tmp_path_factory, name, **kw):
     return out
 
 
-def _score(session, configs):
+def _score(session, configs, warmup=WARMUP):
     """Per config: detection (tp, fp, fn) and point recall / background fraction after warm-up."""
     gt = np.load(session / "gt.npz")
     pel, stamps = gt["joints"][:, :, 0, :2].astype(np.float64), gt["timestamps_ns"]
@@ -308,7 +340,7 @@ def _score(session, configs):
     pts = np.zeros((len(configs), 3), int)  # player points kept, player points, background kept
     for f in frames(session / "session.mcap"):
         outs = [d.detect(f) for d in dets]
-        if f.index < WARMUP or len(f.scans) < 4:  # the last, partial frame has fewer sweeps
+        if f.index < warmup or len(f.scans) < 4:  # the last, partial frame has fewer sweeps
             continue
         lab = np.concatenate([s.labels[:, 0] for s in f.scans])
         for i, out in enumerate(outs):
@@ -320,7 +352,7 @@ def _score(session, configs):
 
 @pytest.fixture(scope="module")
 def open_play(tmp_path_factory):
-    return _simulate(tmp_path_factory, "open", players=22, duration_s=3.0, seed=3, scenario="open")
+    return _simulate(tmp_path_factory, "open", players=22, duration_s=5.0, seed=3, scenario="open")
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +361,7 @@ def corner(tmp_path_factory):
 
 
 def test_open_play_recall_and_precision(open_play):
-    (tp, fp, fn), (kept, player, bg) = (a[0] for a in _score(open_play, [DetectorConfig()]))
+    (tp, fp, fn), (kept, player, bg) = (a[0] for a in _score(open_play, [DetectorConfig()], KICKOFF_WARMUP))
     assert kept / player >= 0.9, f"point recall {kept / player:.3f}"
     assert bg / (kept + bg) < 0.01, f"background share of moving points {bg / (kept + bg):.4f}"
     assert tp + fn >= 22 * 15

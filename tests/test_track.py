@@ -192,8 +192,8 @@ def test_football_identities_through_occlusions(football):
     assert r["num_switches"] <= 2, r["num_switches"]
     assert r["motp"] < 0.15  # metres
 
-    # Only matched tracks by default: the random misses become false negatives, ids are the same.
-    plain = score(truth, frames, Tracker())
+    # Only matched tracks reported: the random misses become false negatives, ids are the same.
+    plain = score(truth, frames, Tracker(TrackerConfig(report_lost_s=0.0)))
     assert plain["num_misses"] > r["num_misses"] and plain["num_switches"] <= 2
 
     base = score(truth, frames, BaselineTracker())

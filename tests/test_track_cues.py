@@ -183,7 +183,7 @@ def test_a_lost_track_competes_with_active_ones():
         rows = np.array(rows, np.float64).reshape(-1, 5)
         return Detections(k * STEP_NS, rows[:, :3], np.tile([0.5, 0.4, 1.6], (len(rows), 1)),
                           rows[:, 3].astype(np.int64), rows[:, 4])
-    trk = Tracker()
+    trk = Tracker(TrackerConfig(report_lost_s=0.0))
     for k in range(10):
         runner_row = [(0.1 + 0.2 * (k - 10), 0.25, 1.45, 30, 0.99)] if k < 8 else []
         out = trk.update(frame(k, [(0.0, 0.0, 1.80, 40, 0.99)] + runner_row))

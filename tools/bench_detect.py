@@ -4,11 +4,18 @@
     python tools/bench_detect.py --scenario corner --players 12 --compare-split
     python tools/bench_detect.py --session out/sim                 # an existing `sportcap simulate` folder
     python tools/bench_detect.py --predicted 0.15                  # feed truth + 0.15 m noise as tracker predictions
+    python tools/bench_detect.py --blob 10000                      # cost on a vegetated slope of 10,000 moving points
 
 Prints the median (and 90th percentile) milliseconds per stage per frame, points per stage, the
 point-level recall (player points kept as moving) and background share of the moving points,
 and detection recall / precision (Hungarian matching to the pelvis within 1 m, each detection
 against the truth at its mean point time) over the frames after the warm-up.
+
+--blob N: the clustering and rejection stages (find_players, one thread) on synthetic frames of a
+vegetated slope beside the pitch that the background model keeps as moving (bushes 0.4-1.6 m high
+on ground rising 1.5 m, seen by two sensors, N points, a new random patch each frame), against the
+same frames without the head-peak split in the same run: median and 90th percentile ms a frame,
+and the split's candidate head pairs evaluated a frame.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sportcap.detect import Detector, DetectorConfig  # noqa: E402
 from sportcap.detect.detector import score_frame, truth_at  # noqa: E402
 from sportcap.ingest import frames  # noqa: E402
+from sportcap.sim.scenarios import SCENARIOS  # noqa: E402
 from sportcap.venue import load_venue  # noqa: E402
 
 
@@ -62,6 +70,52 @@ def run(session: Path, configs: dict[str, DetectorConfig], warmup: int, predicte
     return res
 
 
+def vegetation(rng, n_points: int, length_m: float = 24.0, depth_m: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) points of a vegetated slope and (N,) the sensor (0 or 1) that saw each: bushes of
+    0.3-1.2 m radius and 0.4-1.6 m height packed over a length_m x depth_m patch whose ground
+    rises 1.5 m across it, sampled on their domes with 5 cm of noise."""
+    n_bush = int(length_m * depth_m / 1.5)
+    centre = rng.uniform([0, 0], [length_m, depth_m], (n_bush, 2))
+    radius, height = rng.uniform(0.3, 1.2, n_bush), rng.uniform(0.4, 1.6, n_bush)
+    k = rng.integers(n_bush, size=n_points)
+    r = radius[k] * np.sqrt(rng.random(n_points))
+    a = rng.uniform(0, 2 * np.pi, n_points)
+    xy = centre[k] + r[:, None] * np.column_stack([np.cos(a), np.sin(a)])
+    ground = 1.5 * xy[:, 1] / depth_m
+    z = ground + height[k] * np.sqrt(np.clip(1 - (r / radius[k]) ** 2, 0, 1)) + rng.normal(0, 0.05, n_points)
+    return np.column_stack([xy + [-length_m / 2, 36.0], z]).astype(np.float32), rng.integers(2, size=n_points)
+
+
+def bench_blob(n_points: int, frames: int = 30) -> None:
+    """find_players on `frames` vegetation frames of n_points, with and without the head-peak split."""
+    import time
+
+    import torch
+
+    from sportcap.detect.detector import find_players
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    patches = [vegetation(rng, n_points) for _ in range(frames)]
+    configs = {"default": DetectorConfig(), "no head-peak split": DetectorConfig(peak_split=False)}
+    print(f"vegetated slope, {n_points} moving points a frame, {frames} frames, {os.cpu_count()} CPUs")
+    print("wall: elapsed ms; cpu: this thread's CPU ms (what other processes on the machine do not inflate)")
+    print(f"{'config':>20s} {'wall median':>12s} {'wall p90':>9s} {'cpu median':>11s} {'cpu p90':>8s} {'split pairs':>12s} "
+          f"{'detections':>11s}")
+    for name, cfg in configs.items():
+        wall, cpu, pairs, dets = [], [], [], []
+        for pts, sensor in patches:
+            counts: dict = {}
+            t, c = time.perf_counter(), time.thread_time()
+            found = find_players(pts, cfg, sensor, counts=counts)
+            wall.append((time.perf_counter() - t) * 1e3)
+            cpu.append((time.thread_time() - c) * 1e3)
+            pairs.append(counts.get("split_pairs", 0))
+            dets.append(len(found.detections))
+        print(f"{name:>20s} {np.median(wall):12.1f} {np.percentile(wall, 90):9.1f} {np.median(cpu):11.1f} "
+              f"{np.percentile(cpu, 90):8.1f} {np.median(pairs):12.0f} {np.median(dets):11.0f}")
+
+
 def report(name: str, r: dict) -> None:
     ms = r["ms"]
     print(f"\n== {name}: {len(ms)} frames after warm-up")
@@ -90,14 +144,18 @@ def main(argv=None) -> int:
     ap.add_argument("--session", type=Path, help="a `sportcap simulate` output folder (default: simulate one)")
     ap.add_argument("--players", type=int, default=22)
     ap.add_argument("--duration", type=float, default=6.0)
-    ap.add_argument("--scenario", default="open", choices=("open", "corner", "basketball"))
+    ap.add_argument("--scenario", default="open", choices=SCENARIOS)
     ap.add_argument("--sensors", default="football-4x-os1-128")
     ap.add_argument("--venue", default="football")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=10, help="frames skipped while the background is learned")
     ap.add_argument("--compare-split", action="store_true", help="also run without the head-peak split")
     ap.add_argument("--predicted", type=float, help="pass the truth plus this noise (m) as tracker predictions")
+    ap.add_argument("--blob", type=int, metavar="N", help="only time a vegetated slope of N moving points (see above)")
     a = ap.parse_args(argv)
+    if a.blob:
+        bench_blob(a.blob)
+        return 0
     configs = {"default": DetectorConfig()}
     if a.compare_split:
         configs["no head-peak split"] = DetectorConfig(peak_split=False)

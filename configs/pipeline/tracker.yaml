@@ -2,12 +2,14 @@
 # configs/pipeline/default.yaml as its `tracker` section. Metres, seconds, venue frame.
 tracker:
   # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
-  # only extends tracks matched in the previous frame; below is ignored. Confirmed and lost tracks
+  # only extends tracks matched in the previous frame or lost for at most lost_low_s (a sparse
+  # rig, four VLP-16 round a pitch, sees most players with 1-4 points, some frames none); below
+  # is ignored. Confirmed and lost tracks
   # take both kinds in one assignment (not ByteTrack's cascade of passes), whose cost adds
   # confidence_weight x -ln(confidence): a track must not lose its own detection, a point short of
   # high_thresh, to a neighbour that takes it for the high-confidence one between them, nor a
   # runner's lost track his reappearing detection to the active track of the player he passed.
-  high_thresh: 0.5
+  high_thresh: 0.3
   low_thresh: 0.1
   confidence_weight: 3.0
   # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
@@ -26,13 +28,14 @@ tracker:
   min_hits: 3
   confirm_window: 4
   max_lost_s: 2.0
+  lost_low_s: 1.0
   # Motion and measurement model: white acceleration (players accelerate at 4-6 m/s^2; at 4 the
   # filter lags behind hard accelerations enough to lose some), cluster
   # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
   # 1/sqrt(n)), velocity unknown at birth.
   accel_sigma_mps2: 5.0
   meas_sigma_m: 0.12
-  meas_ref_points: 20.0
+  meas_ref_points: 5.0
   init_velocity_sigma_mps: 5.0
   # Height (top of the cluster, a player's stature): measurement noise at meas_ref_points points
   # or more (larger for sparser clusters, whose head may fall between scan lines) and a slow
@@ -42,6 +45,15 @@ tracker:
   height_sigma_m: 0.1
   height_rate_sigma: 0.05
   height_chi2_cap: 9.0
+  # Kit and skin: each track's log median intensity (reflectivity), learned slowly (exponential
+  # smoothing intensity_smoothing) from detections of its own, not while a track within
+  # appearance_min_sep_m of it has none in the frame (a cluster of two players in contact mixes
+  # their kits). The squared difference over its spread plus intensity_sigma^2, capped at
+  # intensity_chi2_cap, is added to the cost: opponents in contact wear different kits.
+  intensity_sigma: 0.1
+  intensity_chi2_cap: 9.0
+  intensity_smoothing: 0.1
+  appearance_min_sep_m: 1.0
   # A runner seen by two sensors far apart in time can give two clusters up to a metre apart: an
   # unmatched detection inside the gates of a track matched in the frame, seen at least this much
   # earlier or later than that track's detection, starts no new track.
@@ -58,6 +70,23 @@ tracker:
   # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last
   # detection, so it does not keep the velocity it had before the gap.
   oc_reupdate: true
-  # Also report lost tracks (state "lost", predicted position) for this long without a detection;
-  # 0 reports only tracks matched in the frame.
-  report_lost_s: 0.0
+  # Also report lost tracks (state "lost", predicted position) for this long without a detection
+  # (a sparse rig misses a far player in one frame in eight); 0 reports only tracks matched in the
+  # frame.
+  report_lost_s: 0.7
+  # The offline pass (sportcap.track.offline; `sportcap process --offline`): the output held
+  # offline_lag_s back; a spell of contact between two tracks exchanges their identities when
+  # their looks (median log intensity, sigma offline_intensity_sigma, and top, sigma
+  # offline_height_sigma_m, over offline_window_s each side, from uncrowded frames) fit each
+  # other's better than their own by offline_margin (chi-square); a track that ended continues as
+  # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
+  # gap, that looks like it.
+  offline: false
+  offline_lag_s: 12.0
+  offline_window_s: 3.0
+  offline_contact_m: 1.0
+  offline_margin: 6.0
+  offline_intensity_sigma: 0.08
+  offline_height_sigma_m: 0.1
+  offline_link_max_s: 4.0
+  offline_link_speed_mps: 7.0

@@ -113,29 +113,35 @@ def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b
     highest of its points in each `step`-long bin of the corridor (2 head_r wide) between them;
     the dip is the lower head minus the lowest bin that holds points. An empty corridor is no
     evidence (a far sensor's scan lines are 0.2-0.4 m apart), nor are heads that one sensor does
-    not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points.
+    not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points (only those
+    within head_r of the segment's bounding box count; none: -inf).
     """
+    if len(z) == 0:
+        return -np.inf
     seg = b - a
     L = float(np.hypot(*seg))
     d = xy - a
     t = (d @ seg) / L  # along, m
     off = np.abs(d[:, 0] * seg[1] - d[:, 1] * seg[0]) / L  # across, m
-    S = int(max(sensor.max(), sensors.max(initial=0))) + 1
-    top_a, top_b = np.full(S, -np.inf), np.full(S, -np.inf)
     na, nb = np.hypot(*d.T) <= head_r, np.hypot(*(xy - b).T) <= head_r
-    np.maximum.at(top_a, sensor[na], z[na])
-    np.maximum.at(top_b, sensor[nb], z[nb])
     mid = (off <= head_r) & (t >= head_r) & (t <= L - head_r)
     nbins = max(int(np.ceil((L - 2 * head_r) / step)), 1)
-    prof = np.full((S, nbins), -np.inf)
-    np.maximum.at(prof, (sensor[mid], np.minimum(((t[mid] - head_r) / step).astype(np.int64), nbins - 1)), z[mid])
-    low = np.where(np.isfinite(prof), prof, np.inf).min(1)
-    dips = np.minimum(top_a, top_b) - low
-    return float(np.max(np.where(np.isfinite(dips), dips, -np.inf)[sensors], initial=-np.inf))
+    bins = np.minimum(((t - head_r) / step).astype(np.int64), nbins - 1)
+    best = -np.inf
+    for s in sensors:  # a handful: a loop beats per-sensor scatters at a few hundred points
+        on = sensor == s
+        m = on & mid
+        if not (m.any() and (on & na).any() and (on & nb).any()):
+            continue
+        prof = np.full(nbins, -np.inf)
+        np.maximum.at(prof, bins[m], z[m])
+        best = max(best, min(z[on & na].max(), z[on & nb].max()) - prof[np.isfinite(prof)].min())
+    return float(best)
 
 
 def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, comp: np.ndarray,
-                min_sensor_points: int, min_sep_m: float, min_dip_m: float, head_r: float) -> dict[int, np.ndarray]:
+                min_sensor_points: int, min_sep_m: float, min_dip_m: float, head_r: float, max_peaks: int = 24,
+                max_pairs: int = 200, max_pair_m: float = 1.5, counts: dict | None = None) -> dict[int, np.ndarray]:
     """Ground-plane positions (S, 2), S >= 2, of the heads of each component that holds more than one.
 
     Only a component that some sensor sees with `min_sensor_points` points can be split: a far
@@ -144,34 +150,67 @@ def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sen
     `min_dip_m` between them (see head_dip). One sensor sees a player at one instant, while
     unsynchronised sensors see a runner at places up to a metre apart: heads that only different
     sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
+
+    Cost: a vegetated slope is one component of thousands of points with hundreds of peaks, and
+    the search is quadratic in its peaks. So a component offers at most its `max_peaks` highest
+    (a dozen players in a heap, a head and a raised hand each), peaks more than `max_pair_m` apart
+    need no dip (one body reaches less far: a head and a raised hand are within a metre), each dip
+    looks only at the points near its pair (found in the component's points sorted by x), and a
+    frame evaluates at most
+    `max_pairs` candidate pairs, components with the fewest points first: a blob that would spend
+    more is left unsplit by its peaks (the tracker's predictions may still split it). `counts`,
+    when given, gets "split_pairs" (pairs evaluated) and "split_unsearched" (components left).
     """
     pcomp = r.label[peaks[:, 0], peaks[:, 1]] - 1
     S = int(sensor.max()) + 1
-    per = np.zeros((r.components, S), np.int64)
-    np.add.at(per, (comp, sensor), 1)
+    per = np.bincount(comp * S + sensor, minlength=r.components * S).reshape(r.components, S)
     dense = per.max(1) >= min_sensor_points
     many = np.flatnonzero((np.bincount(pcomp, minlength=r.components) >= 2) & dense)
     out: dict[int, np.ndarray] = {}
-    if len(many) == 0:
-        return out
-    order = np.argsort(comp, kind="stable")
-    bounds = np.concatenate([[0], np.cumsum(np.bincount(comp, minlength=r.components))])
+    pairs = unsearched = 0
+    if len(many):
+        order = np.argsort(comp, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(comp, minlength=r.components))])
+        many = many[np.argsort(np.diff(bounds)[many], kind="stable")]
     for k in many:
         p = peaks[pcomp == k]
-        p = p[np.argsort(-r.height[p[:, 0], p[:, 1]], kind="stable")]
+        p = p[np.argsort(-r.height[p[:, 0], p[:, 1]], kind="stable")][:max_peaks]
         g = np.searchsorted(r.start, p[:, 0], side="right") - 1
         pxy = (p - r.shift[g] + 0.5) * r.cell_m
         idx = order[bounds[k]:bounds[k + 1]]
+        idx = idx[np.argsort(xy[idx, 0], kind="stable")]
+        x_sorted = xy[idx, 0]
         views = np.flatnonzero(per[k] >= max(min_sensor_points // 2, 1))
         kept: list[int] = []
+        cut = False
         for i in range(len(p)):
-            if all(np.hypot(*(pxy[i] - pxy[j])) >= min_sep_m
-                   and head_dip(xy[idx], z[idx], sensor[idx], pxy[j], pxy[i], head_r, r.cell_m, views) >= min_dip_m
-                   for j in kept):
+            if kept and np.hypot(*(pxy[kept] - pxy[i]).T).min() < min_sep_m:
+                continue
+            apart = True
+            for j in kept:
+                if np.hypot(*(pxy[i] - pxy[j])) > max_pair_m:
+                    continue  # farther apart than one body reaches: two players, whatever lies between
+                if pairs >= max_pairs:
+                    cut = True
+                    break
+                pairs += 1
+                lo, hi = np.minimum(pxy[i], pxy[j]) - head_r, np.maximum(pxy[i], pxy[j]) + head_r
+                near = idx[np.searchsorted(x_sorted, lo[0]):np.searchsorted(x_sorted, hi[0], side="right")]
+                near = near[(xy[near, 1] >= lo[1]) & (xy[near, 1] <= hi[1])]
+                if head_dip(xy[near], z[near], sensor[near], pxy[j], pxy[i], head_r, r.cell_m, views) < min_dip_m:
+                    apart = False
+                    break
+            if cut:
+                break
+            if apart:
                 kept.append(i)
-        if len(kept) >= 2:
+        if cut:
+            unsearched += 1
+        elif len(kept) >= 2:
             out[int(k)] = pxy[kept]
-    return out
+    if counts is not None:
+        counts["split_pairs"], counts["split_unsearched"] = pairs, unsearched
+    return dict(sorted(out.items()))  # in component order, which numbers the parts
 
 
 def voronoi(xy: np.ndarray, z: np.ndarray, seeds: np.ndarray, min_points: int, max_bottom: float) -> np.ndarray:
@@ -179,18 +218,21 @@ def voronoi(xy: np.ndarray, z: np.ndarray, seeds: np.ndarray, min_points: int, m
     first) seeds whose part has fewer than `min_points` points or none below `max_bottom`: a
     part without legs is an arm or a shoulder, not a player. (M,) int64 index into the seeds
     that remain, renumbered 0.."""
-    alive = np.ones(len(seeds), bool)
+    S = len(seeds)
+    alive = np.ones(S, bool)
+    d = (xy[:, :1] - seeds[None, :, 0]) ** 2 + (xy[:, 1:] - seeds[None, :, 1]) ** 2  # (M, S)
+    near = d.argmin(1)
+    low = z <= max_bottom
     while True:
-        idx = np.flatnonzero(alive)
-        d = ((xy[:, None, :] - seeds[None, idx]) ** 2).sum(-1)
-        near = d.argmin(1)
-        count = np.bincount(near, minlength=len(idx))
-        bottom = np.full(len(idx), np.inf)
-        np.minimum.at(bottom, near, z)
-        bad = (count < min_points) | (bottom > max_bottom)
-        if len(idx) == 1 or not bad.any():
-            return near
-        alive[idx[np.flatnonzero(bad)[count[bad].argmin()]]] = False
+        count = np.bincount(near, minlength=S)
+        bad = alive & ((count < min_points) | (np.bincount(near[low], minlength=S) == 0))
+        if alive.sum() == 1 or not bad.any():
+            return (np.cumsum(alive) - 1)[near]
+        drop = np.flatnonzero(bad)[count[bad].argmin()]
+        alive[drop] = False
+        d[:, drop] = np.inf
+        moved = near == drop  # only the dropped seed's points change seed
+        near[moved] = d[moved].argmin(1)
 
 
 def cluster(
@@ -207,6 +249,9 @@ def cluster(
     peak_min_dip_m: float = 0.15,
     head_radius_m: float = 0.15,
     split_min_points: int = 30,
+    split_max_peaks: int = 24,
+    split_max_pairs: int = 200,
+    split_max_pair_m: float = 1.5,
     part_min_fraction: float = 0.2,
     part_max_bottom_m: float = 0.5,
     predicted: np.ndarray | None = None,
@@ -214,6 +259,7 @@ def cluster(
     predicted_part_min_points: int = 3,
     predicted_part_max_bottom_m: float = 1.0,
     predicted_min_extent_m: float = 0.7,
+    counts: dict | None = None,
 ) -> tuple[np.ndarray, int]:
     """Clusters of (M, 2) ground-plane points with heights (M,) from sensors (M,) (small ints; None:
     one sensor): (M,) int32 cluster per point, count.
@@ -229,7 +275,8 @@ def cluster(
     `part_max_bottom_m`, or its seed is dropped; a part of a split among predictions needs only
     `predicted_part_min_points` points and one below `predicted_part_max_bottom_m`: the tracker
     knows two players are there, and the one behind his partner may show a few points of his
-    shoulders and head.
+    shoulders and head. The peak search is bounded by `split_max_peaks`, `split_max_pairs` and
+    `split_max_pair_m` (see split_seeds, which fills `counts`).
     """
     M = len(xy)
     if M == 0:
@@ -249,7 +296,8 @@ def cluster(
     if peak_split:
         sensor = np.zeros(M, np.int64) if sensor is None else sensor.astype(np.int64)
         peaks = split_seeds(r, height_peaks(r, radius, peak_min_z_m), xy, z, sensor, comp, split_min_points,
-                            peak_min_sep_m, peak_min_dip_m, head_radius_m)
+                            peak_min_sep_m, peak_min_dip_m, head_radius_m, split_max_peaks, split_max_pairs,
+                            split_max_pair_m, counts)
         for k, seeds in peaks.items():
             idx = members(k)
             parts[k] = voronoi(xy[idx], z[idx], seeds, max(int(np.ceil(part_min_fraction * len(idx))), 1),

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from sportcap.atomic import atomic_path
+from sportcap.errors import InputError
 from sportcap.formats import lidar_mcap
 
 
@@ -26,7 +27,7 @@ def frame_points(session: Path, frame: int, rate_hz: float = 10.0):
         pts.append(f.points @ pose.rotation.T + pose.translation)
         lab.append(f.labels[:, 0] if f.labels is not None else np.full(len(f.points), -1))
     if not pts:
-        raise ValueError(f"{mcap}: no sweep in frame {frame}")
+        raise InputError(f"{mcap}: no sweep in frame {frame}")
     return np.concatenate(pts), np.concatenate(lab)
 
 

@@ -32,6 +32,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import BodyModel, load_body_model
+from sportcap.errors import ConfigError
 from sportcap.motion import library
 from sportcap.records import Venue
 from sportcap.sim.raycast import Raycaster
@@ -100,7 +101,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
         clips = library.read() if clips is None else clips
         self.clips = [c for c in clips if not c.mirrored and split_of(c.trial) == config.split]
         if not self.clips:
-            raise ValueError(f"no library clips in the {config.split!r} split")
+            raise ConfigError(f"no library clips in the {config.split!r} split")
         self.model = model or load_body_model()
         self.anchor_of_vertex = anchor_labels(self.model)
         self._patterns = {}
@@ -110,7 +111,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             views = []
             for sensor in load_rig(rig):
                 if sensor.spec.model not in config.sensors:
-                    raise ValueError(f"rig {rig!r}: sensor preset {sensor.spec.model!r} is not in sensors {list(config.sensors)}")
+                    raise ConfigError(f"rig {rig!r}: sensor preset {sensor.spec.model!r} is not in sensors {list(config.sensors)}")
                 d = sensor.venue_directions(scan_pattern(sensor.spec, 0))
                 views.append(_View(sensor.spec, sensor.position, d, *_azimuth_elevation(d)))
             self.rigs.append((views, np.array([v.field_length_m, v.field_width_m])))
@@ -178,7 +179,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             xy = views[rng.integers(len(views))].origin[:2] + r * np.sqrt(rng.random()) * _unit(rng.normal(size=2))
             if np.all(np.abs(xy) <= 0.5 * field):
                 return xy
-        raise ValueError(f"rig_near_m {r:g}: no place on the {field[0]:g} x {field[1]:g} m field that close to a sensor")
+        raise ConfigError(f"rig_near_m {r:g}: no place on the {field[0]:g} x {field[1]:g} m field that close to a sensor")
 
     def _near_rays(self, view: "_View", target: np.ndarray) -> np.ndarray:
         """Directions (R x 3) of the rays of `view` aimed near a person standing at `target` (xy):

@@ -24,6 +24,7 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
+from sportcap.errors import ConfigError, InputError
 from sportcap.formats.lidar_mcap import LidarMcapWriter
 from sportcap.motion import library
 from sportcap.records import SensorFrame, SensorPose, Venue
@@ -34,16 +35,16 @@ from sportcap.sim.animate import (
     clip_features,
     select_clips,
 )
-from sportcap.sim.play import simulate_play
+from sportcap.sim.kit import body_reflectivity
+from sportcap.sim.play import SPORT, simulate_play
 from sportcap.sim.raycast import Hits, Raycaster
 from sportcap.sim.samples import split_of
 from sportcap.sim.sensors import Sensor, load_rig, scan_pattern
 from sportcap.venue import load_venue
 
-BODY_REFLECTIVITY = 0.45  # skin and kit, diffuse
 
 
-SIMULATOR_VERSION = 3  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted; 3: players do not pass through each other)
+SIMULATOR_VERSION = 4  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted; 3: players do not pass through each other; 4: open play starts from a kick-off, kit and skin reflect by team and player)
 
 
 @dataclass(frozen=True)
@@ -61,9 +62,9 @@ class SimConfig:
 
     def __post_init__(self):  # every caller (simulate, demo, the benches) gets the same one-line errors
         if self.players < 1:
-            raise ValueError(f"--players must be at least 1, got {self.players}")
+            raise ConfigError(f"--players must be at least 1, got {self.players}")
         if not self.duration_s > 0:
-            raise ValueError(f"--duration must be positive, got {self.duration_s}")
+            raise ConfigError(f"--duration must be positive, got {self.duration_s}")
 
 
 @dataclass(frozen=True)
@@ -87,7 +88,7 @@ def load_motions(path: str | None) -> list[library.MotionClip]:
 
         clips = [c for c in import_paths([p]) if not isinstance(c, ImportFailure)]
     if not clips:
-        raise ValueError(f"{path}: no usable motion clip (need a sportcap library .npz or BVH / DeepMimic files)")
+        raise InputError(f"{path}: no usable motion clip (need a sportcap library .npz or BVH / DeepMimic files)")
     return clips
 
 
@@ -97,10 +98,10 @@ def split_clips(clips: list[library.MotionClip], split: str | None) -> list[libr
     if split is None:
         return clips
     if split not in ("train", "val"):
-        raise ValueError(f"motion split must be train or val, not {split!r}")
+        raise ConfigError(f"motion split must be train or val, not {split!r}")
     kept = [c for c in clips if split_of(c.trial) == split]
     if not kept:
-        raise ValueError(f"no motion clip has its trial in the {split} split")
+        raise InputError(f"no motion clip has its trial in the {split} split")
     return kept
 
 
@@ -122,6 +123,8 @@ def features(model: BodyModel, clips: list[library.MotionClip]) -> list[ClipFeat
 
 def plan(cfg: SimConfig, venue: Venue, model: BodyModel) -> tuple[BodyMotion, np.ndarray]:
     """Trajectories and body motion for the whole session: motion (P x S samples) and team (P)."""
+    if SPORT.get(cfg.scenario, venue.sport) != venue.sport:
+        raise ConfigError(f"scenario {cfg.scenario!r} is played on a {SPORT[cfg.scenario]} venue, not on {venue.name!r} (--venue)")
     rng = np.random.default_rng(cfg.seed)
     traj = simulate_play(
         cfg.scenario, cfg.players, cfg.duration_s, (venue.field_length_m, venue.field_width_m), cfg.seed, cfg.sim_rate_hz
@@ -177,8 +180,9 @@ class _Sweep:
         if len(idx):
             self.parts.append((idx, caster.cast(self.sensor.position, self.dirs[idx], self.sensor.spec.max_range_m)))
 
-    def finish(self, venue: Venue, vertex_joints: np.ndarray, body_faces: np.ndarray, rng) -> SensorFrame:
-        """Returns with noise, dropout and intensity, in the sensor frame, with labels."""
+    def finish(self, venue: Venue, vertex_joints: np.ndarray, body_faces: np.ndarray, body_refl: np.ndarray, rng) -> SensorFrame:
+        """Returns with noise, dropout and intensity (body_refl: P x 24 reflectivity of each
+        player's parts, sim.kit), in the sensor frame, with labels."""
         spec = self.sensor.spec
         idx = np.concatenate([i for i, _ in self.parts]) if self.parts else np.zeros(0, np.int64)
         cat = lambda name: np.concatenate([getattr(h, name) for _, h in self.parts]) if self.parts else np.zeros(0)  # noqa: E731
@@ -191,14 +195,15 @@ class _Sweep:
         r = dist + rng.normal(0.0, spec.range_noise_m, len(dist))
         pts = self.pattern.directions[idx] * r[:, None]
         on_body = body >= 0
-        refl = np.where(on_body, BODY_REFLECTIVITY, venue.reflectivity[venue.face_material[np.where(on_body, 0, face)]])
-        intensity = np.clip(255.0 * refl * (0.3 + 0.7 * cos) * rng.uniform(0.9, 1.1, len(r)), 0, 255)
         labels = np.full((len(r), 2), -1, dtype=np.int16)
         if on_body.any():
             w = np.stack([1 - bary[:, 0] - bary[:, 1], bary[:, 0], bary[:, 1]], 1)[on_body]
             corner = body_faces[face[on_body], w.argmax(1)]  # the hit triangle's nearest vertex
             labels[on_body, 0] = body[on_body]
             labels[on_body, 1] = vertex_joints[corner]
+        refl = venue.reflectivity[venue.face_material[np.where(on_body, 0, face)]]
+        refl[on_body] = body_refl[labels[on_body, 0], labels[on_body, 1]]
+        intensity = np.clip(255.0 * refl * (0.3 + 0.7 * cos) * rng.uniform(0.9, 1.1, len(r)), 0, 255)
         return SensorFrame(
             sensor=self.sensor.name, stamp_ns=int(self.stamp_ns), points=pts.astype(np.float32),
             intensity=intensity.astype(np.float32), time_offset_ns=self.pattern.time_offset_ns[idx].astype(np.uint32),
@@ -233,6 +238,7 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
     rig = load_rig(cfg.sensors)
     model = load_body_model()
     motion, team = plan(cfg, venue, model)
+    body_refl = body_reflectivity(team, venue.sport, cfg.seed + 11)
     P, S = motion.transl.shape[:2]
     sample_ns = round(1e9 / cfg.sim_rate_hz)
     gt_every = int(round(cfg.sim_rate_hz / cfg.frame_rate_hz))
@@ -272,7 +278,7 @@ def simulate(cfg: SimConfig, out_dir: str | os.PathLike, progress: bool = True) 
             for w in active:
                 w.cast(caster, s)
                 if s == w.last_sample:
-                    frame = w.finish(venue, vertex_joints, faces, rng)
+                    frame = w.finish(venue, vertex_joints, faces, body_refl, rng)
                     writer.write(frame)
                     n_sweeps += 1
                     n_points += len(frame.points)

@@ -9,6 +9,8 @@ to do with running.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
@@ -102,3 +104,36 @@ def predicted_xy(x: np.ndarray, p: np.ndarray, dt: np.ndarray, sigma_a: float) -
     cov = p[:, None, :2, :2] + t * (pv + pv.swapaxes(-1, -2)) + t * t * p[:, None, 2:, 2:] \
         + (sigma_a**2 * t**4 / 4) * np.eye(2)
     return x[:, None, :2] + x[:, None, 2:] * dt[..., None], cov
+
+
+@dataclass
+class Appearance:
+    """A slowly learned scalar a player shows in every frame (the log of his kit's intensity):
+    mean and variance of its measurements, an exponential moving average of smoothing `a` after
+    the first 1 / a measurements (their plain mean before), the variance starting at `prior_var`."""
+
+    mean: float = float("nan")
+    var: float = 0.0625
+    n: int = 0
+
+    def update(self, x: float, a: float) -> None:
+        """Take in-place one measurement x (NaN: none)."""
+        if not np.isfinite(x):
+            return
+        if self.n == 0:
+            self.mean = x
+        else:
+            w = max(a, 1.0 / (self.n + 1))
+            r = x - self.mean
+            self.mean += w * r
+            self.var += w * (r * r - self.var)
+        self.n += 1
+
+
+def appearance_cost(mean: np.ndarray, var: np.ndarray, x: np.ndarray, sigma: float, cap: float) -> np.ndarray:
+    """(T, D) chi-square of (D,) measurements x under (T,) tracks' appearance means and variances:
+    min((x - mean)^2 / (var + sigma^2), cap), 0 where either is unknown (NaN). sigma is each
+    measurement's own noise; the cap bounds what one odd frame (a player half hidden behind a
+    team-mate, a kit seen at a grazing angle) costs."""
+    r2 = (x[None, :] - mean[:, None]) ** 2 / (var[:, None] + sigma**2)
+    return np.where(np.isfinite(r2), np.minimum(r2, cap), 0.0)

@@ -25,12 +25,14 @@ detection and the fragments cut off its player (`clusters`): their points are hi
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
+from sportcap.errors import ConfigError
 from sportcap.records import Detections
 from sportcap.track import kalman
 
@@ -42,8 +44,9 @@ class TrackState:
     """One track in one frame: filtered (3,) position x, y, height; (2,) velocity vx, vy (m/s);
     smoothed (3,) size; the last matched detection's n_points and confidence; life-cycle state
     ("tentative" | "confirmed" | "lost"); frames since birth (birth frame = 1); frames matched;
-    seconds since the last matched detection (0 when matched this frame). track_id is 1-based and
-    never reused."""
+    seconds since the last matched detection (0 when matched this frame); that detection's top and
+    median intensity when matched this frame (NaN otherwise: what the offline pass compares).
+    track_id is 1-based and never reused."""
 
     track_id: int
     position: np.ndarray
@@ -57,6 +60,8 @@ class TrackState:
     time_since_update_s: float
     detection: int = -1  # index of the detection matched this frame, -1 when coasting
     fragments: tuple[int, ...] = ()  # detections cut off this player this frame (see update)
+    top: float = float("nan")  # this frame's detection's top (m) and median intensity; NaN coasting
+    intensity: float = float("nan")
 
     @property
     def clusters(self) -> tuple[int, ...]:
@@ -68,7 +73,7 @@ class TrackState:
 class TrackerConfig:
     """Tracker settings; see configs/pipeline/tracker.yaml for what each one means."""
 
-    high_thresh: float = 0.5
+    high_thresh: float = 0.3
     low_thresh: float = 0.1
     confidence_weight: float = 3.0
     chi2_gate: float = 11.83
@@ -78,18 +83,32 @@ class TrackerConfig:
     min_hits: int = 3
     confirm_window: int = 4
     max_lost_s: float = 2.0
+    lost_low_s: float = 1.0
     accel_sigma_mps2: float = 5.0
     meas_sigma_m: float = 0.12
-    meas_ref_points: float = 20.0
+    meas_ref_points: float = 5.0
     init_velocity_sigma_mps: float = 5.0
     height_sigma_m: float = 0.1
     height_rate_sigma: float = 0.05
     height_chi2_cap: float = 9.0
+    intensity_sigma: float = 0.1
+    intensity_chi2_cap: float = 9.0
+    intensity_smoothing: float = 0.1
+    appearance_min_sep_m: float = 1.0
     duplicate_min_dt_s: float = 0.03
     birth_min_sep_m: float = 0.55
     size_smoothing: float = 0.3
     oc_reupdate: bool = True
-    report_lost_s: float = 0.0
+    report_lost_s: float = 0.7
+    offline: bool = False
+    offline_lag_s: float = 12.0
+    offline_window_s: float = 3.0
+    offline_contact_m: float = 1.0
+    offline_margin: float = 6.0
+    offline_intensity_sigma: float = 0.08
+    offline_height_sigma_m: float = 0.1
+    offline_link_max_s: float = 4.0
+    offline_link_speed_mps: float = 7.0
 
     def __post_init__(self):
         for key, ok, what in (
@@ -103,6 +122,7 @@ class TrackerConfig:
             ("min_hits", self.min_hits >= 1, "must be >= 1"),
             ("confirm_window", self.confirm_window >= self.min_hits, "must be >= min_hits"),
             ("max_lost_s", self.max_lost_s >= 0, "must be >= 0"),
+            ("lost_low_s", self.lost_low_s >= 0, "must be >= 0"),
             ("accel_sigma_mps2", self.accel_sigma_mps2 > 0, "must be positive"),
             ("meas_sigma_m", self.meas_sigma_m > 0, "must be positive"),
             ("meas_ref_points", self.meas_ref_points >= 1, "must be >= 1"),
@@ -110,37 +130,51 @@ class TrackerConfig:
             ("height_sigma_m", self.height_sigma_m > 0, "must be positive"),
             ("height_rate_sigma", self.height_rate_sigma >= 0, "must be >= 0"),
             ("height_chi2_cap", self.height_chi2_cap >= 0, "must be >= 0"),
+            ("intensity_sigma", self.intensity_sigma > 0, "must be positive"),
+            ("intensity_chi2_cap", self.intensity_chi2_cap >= 0, "must be >= 0"),
+            ("intensity_smoothing", 0 < self.intensity_smoothing <= 1, "must lie in (0, 1]"),
+            ("appearance_min_sep_m", self.appearance_min_sep_m >= 0, "must be >= 0"),
             ("duplicate_min_dt_s", self.duplicate_min_dt_s >= 0, "must be >= 0"),
             ("birth_min_sep_m", self.birth_min_sep_m >= 0, "must be >= 0"),
             ("size_smoothing", 0 < self.size_smoothing <= 1, "must lie in (0, 1]"),
             ("report_lost_s", self.report_lost_s >= 0, "must be >= 0"),
+            ("offline_window_s", self.offline_window_s > 0, "must be positive"),
+            ("offline_lag_s", self.offline_lag_s >= 2 * self.offline_window_s, "must be >= 2 x offline_window_s"),
+            ("offline_contact_m", self.offline_contact_m > 0, "must be positive"),
+            ("offline_margin", self.offline_margin >= 0, "must be >= 0"),
+            ("offline_intensity_sigma", self.offline_intensity_sigma > 0, "must be positive"),
+            ("offline_height_sigma_m", self.offline_height_sigma_m > 0, "must be positive"),
+            ("offline_link_max_s", self.offline_link_max_s >= 0, "must be >= 0"),
+            ("offline_link_speed_mps", self.offline_link_speed_mps >= 0, "must be >= 0"),
         ):
             if not ok:
-                raise ValueError(f"tracker.{key}: {what}, got {getattr(self, key)!r}")
+                raise ConfigError(f"tracker.{key}: {what}, got {getattr(self, key)!r}")
 
     @classmethod
     def from_dict(cls, d: dict, source: str) -> TrackerConfig:
         """Build from the `tracker` section of a config file; `source` names the file in errors.
 
         Unknown keys, wrong types (an int is accepted for a float, a bool for nothing else) and
-        out-of-range values raise ValueError("{source}: tracker.{key}: ...").
+        out-of-range values raise ConfigError("{source}: tracker.{key}: ...").
         """
         if not isinstance(d, dict):
-            raise ValueError(f"{source}: tracker: expected a mapping, got {type(d).__name__}")
+            raise ConfigError(f"{source}: tracker: expected a mapping, got {type(d).__name__}")
         types = {f.name: f.type for f in dataclasses.fields(cls)}
         for key, value in d.items():
             if key not in types:
-                raise ValueError(f"{source}: tracker.{key}: unknown key (known: {', '.join(types)})")
+                raise ConfigError(f"{source}: tracker.{key}: unknown key (known: {', '.join(types)})")
             want = types[key]
             ok = (isinstance(value, bool) if want == "bool" else
                   isinstance(value, int) and not isinstance(value, bool) if want == "int" else
                   isinstance(value, (int, float)) and not isinstance(value, bool))
+            if ok and want == "float" and not math.isfinite(value):  # YAML's .nan and .inf
+                ok, want = False, "a finite float"
             if not ok:
-                raise ValueError(f"{source}: tracker.{key}: expected {want}, got {type(value).__name__} {value!r}")
+                raise ConfigError(f"{source}: tracker.{key}: expected {want}, got {type(value).__name__} {value!r}")
         try:
             return cls(**{k: (float(v) if types[k] == "float" else v) for k, v in d.items()})
         except ValueError as e:
-            raise ValueError(f"{source}: {e}") from None
+            raise ConfigError(f"{source}: {e}") from None
 
 
 @dataclass(eq=False)
@@ -162,6 +196,8 @@ class _Track:
     missed: list[int] = field(default_factory=list)  # stamps of the frames coasted since
     detection: int = -1  # this frame's matched detection
     fragments: tuple[int, ...] = ()  # this frame's detections beside it that are pieces of it
+    intensity: kalman.Appearance = field(default_factory=kalman.Appearance)  # log median intensity
+    seen: tuple[float, float] = (float("nan"), float("nan"))  # this frame's detection's top, intensity
 
 
 class Tracker:
@@ -208,6 +244,13 @@ class Tracker:
         matched = m_known + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
+        # What a track looks like is learned from a detection of his own: not while a track
+        # within appearance_min_sep_m of it has none this frame (one cluster of two players in
+        # contact mixes their kits; split in two, each part is mostly one player's).
+        unseen = np.array([t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)
+        for trk, j in matched:
+            if not (np.linalg.norm(unseen - det.position[j, :2], axis=1) < cfg.appearance_min_sep_m).any():
+                trk.intensity.update(_log_intensity(det.intensity[j:j + 1])[0], cfg.intensity_smoothing)
         # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
         # the one a confirmed track explains at its own time starts no second track.
         confirmed = [t for t, _ in matched if t.state == CONFIRMED]
@@ -250,7 +293,8 @@ class Tracker:
         trk = _Track(self._next_id, kf, kalman.new_height_filter(det.position[j, 2], cfg.height_sigma_m), t,
                      det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), t,
                      det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
-                     state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j)
+                     state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j,
+                     seen=(float(det.position[j, 2]), float(det.intensity[j])))
         self._next_id += 1
         return trk
 
@@ -335,11 +379,14 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
     h = np.array([[t.hkf.x[0, 0], t.hkf.P[0, 0]] for t in tracks])
     # Only tracks matched in the previous frame take low-confidence detections.
-    low_ok = np.array([t.state != LOST for t in tracks])[:, None] | (det.confidence[idx] >= cfg.high_thresh)[None, :]
+    low_ok = np.array([t.state != LOST or 0 < c <= cfg.lost_low_s for t, c in zip(tracks, coast)])[:, None] \
+        | (det.confidence[idx] >= cfg.high_thresh)[None, :]
     return np.where(low_ok, 0.0, np.inf) + gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
         + height_cost(np.broadcast_to(h[:, :1], dt.shape), h[:, 1:] + cfg.height_rate_sigma**2 * np.abs(dt),
                       det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap) \
-        + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :]
+        + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :] \
+        + kalman.appearance_cost(np.array([t.intensity.mean for t in tracks]), np.array([t.intensity.var for t in tracks]),
+                                 _log_intensity(det.intensity[idx]), cfg.intensity_sigma, cfg.intensity_chi2_cap)
 
 
 def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig
@@ -367,6 +414,12 @@ def _nearest_beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_
     return np.where(d.min(1) < min_sep_m, d.argmin(1), -1)
 
 
+def _log_intensity(intensity: np.ndarray) -> np.ndarray:
+    """(D,) log of detections' median intensities (D,): the cue compares ratios, whatever the
+    sensor's scale; NaN stays NaN (unknown), 0 (a sensor without intensity) becomes ln 1e-3."""
+    return np.log(np.maximum(intensity, 1e-3))
+
+
 def _height_var(n_points: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     """(D,) variance of detected tops from (D,) point counts: height_sigma_m, larger for sparse
     clusters (whose head may be between scan lines) as measurement_var."""
@@ -392,6 +445,7 @@ def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig
     trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = t, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
     trk.missed = []
     trk.detection = j
+    trk.seen = (float(det.position[j, 2]), float(det.intensity[j]))
     if trk.state == LOST or trk.hits >= cfg.min_hits:
         trk.state = CONFIRMED
 
@@ -437,4 +491,4 @@ def _state(trk: _Track, stamp_ns: int) -> TrackState:
     since = 0.0 if trk.detection >= 0 else (stamp_ns - trk.obs_stamp) * 1e-9
     return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
                       trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, since, trk.detection,
-                      trk.fragments)
+                      trk.fragments, *(trk.seen if trk.detection >= 0 else (float("nan"), float("nan"))))

@@ -1,0 +1,226 @@
+"""The offline pass (`sportcap process --offline`): identities corrected with hindsight.
+
+The online tracker decides each frame from the past alone, and where players were in contact it
+may have handed their tracks to each other. Hindsight shows it: once they part, each track goes
+on with the other player's kit intensity and stature. The pass holds the tracker's output
+`offline_lag_s` back and fixes two kinds of error over what it holds:
+
+1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
+   each looked like over `offline_window_s` before and after it (the medians of its detections'
+   log intensities and tops, from frames where no other track was that close and its detection
+   held LOOK_POINTS points or more) is compared: when
+   the two fit each other's past better than their own by `offline_margin` (a chi-square with
+   `offline_intensity_sigma` and `offline_height_sigma_m` per median), their identities are
+   exchanged from the spell's closest approach on.
+2. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
+   `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
+   in between (and a metre), are one player when they look alike: tracklet stitching, the ends
+   and starts in the buffer assigned to each other by least cost (Hungarian).
+
+Memory holds offline_lag_s of frames, whatever the length of the log. Track ids come out as the
+first tracklet of each player had them; a stitched one's own id is not used again.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from sportcap.track.tracker import TrackerConfig, TrackState
+
+
+@dataclass(eq=False)
+class _Frame:
+    stamp: int
+    raw: np.ndarray    # (K,) the online tracker's ids
+    out: np.ndarray    # (K,) the ids given out (changed by the pass while the frame is held)
+    xy: np.ndarray     # (K, 2)
+    look: np.ndarray   # (K, 2) log median intensity and top of this frame's detection (NaN: none)
+    clean: np.ndarray  # (K,) bool: no other track within the contact distance
+    pairs: np.ndarray  # (C, 2) rows of tracks in contact, (C,) their distance
+    dist: np.ndarray
+    item: object
+
+
+class Stitcher:
+    """Push each frame's reported tracks (with anything to carry along) in time order; get back,
+    offline_lag_s later, each frame's item with the ids it is to have ({online id: offline id})."""
+
+    EVERY = 5  # frames between decisions
+    LOOK_POINTS = 10  # a sparser detection's top and intensity say little of who it is
+
+    def __init__(self, config: TrackerConfig):
+        self.cfg = config
+        self._pushed = 0
+        self._step_ns = 100_000_000  # the frames' period, read from them
+        self._frames: deque[_Frame] = deque()
+        self._map: dict[int, int] = {}  # online id -> offline id, for the frames to come
+        self._decided: set[tuple[int, int, int]] = set()
+        self._linked: set[int] = set()  # offline ids continued under another's
+        self.swaps = self.links = 0
+
+    def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int]]]:
+        raw = np.array([t.track_id for t in tracks], np.int64)
+        xy = np.array([t.position[:2] for t in tracks], np.float64).reshape(-1, 2)
+        look = np.array([[np.log(max(t.intensity, 1e-3)) if np.isfinite(t.intensity) else np.nan, t.top]
+                         if t.n_points >= self.LOOK_POINTS else [np.nan, np.nan] for t in tracks], np.float64).reshape(-1, 2)
+        d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+        np.fill_diagonal(d, np.inf)
+        out = np.array([self._map.setdefault(int(r), int(r)) for r in raw], np.int64)
+        near = d < self.cfg.offline_contact_m
+        pairs = np.argwhere(np.triu(near, 1))
+        if self._frames:
+            self._step_ns = int(stamp_ns) - self._frames[-1].stamp
+        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~near.any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item))
+        self._pushed += 1
+        if self._pushed % self.EVERY == 0:  # nothing is urgent: the frames are held for seconds
+            self._decide(force=False)
+        return self._emit(int(stamp_ns) - round(self.cfg.offline_lag_s * 1e9))
+
+    def flush(self) -> list[tuple[object, dict[int, int]]]:
+        """The frames still held, decided with what there is."""
+        self._decide(force=True)
+        return self._emit(None)
+
+    def _emit(self, before_ns: int | None) -> list[tuple[object, dict[int, int]]]:
+        done = []
+        while self._frames and (before_ns is None or self._frames[0].stamp < before_ns):
+            f = self._frames.popleft()
+            done.append((f.item, dict(zip(f.raw.tolist(), f.out.tolist()))))
+        return done
+
+    # --- decisions over the held frames ---------------------------------------------------------
+
+    def _decide(self, force: bool) -> None:
+        for _ in range(64):  # each change renames tracks in later frames: look again
+            if not (self._swap(force) or self._link(force)):
+                return
+
+    def _looks(self, ident: int, lo_ns: int, hi_ns: int) -> np.ndarray:
+        """(2,) medians of log intensity and top of offline id `ident` over clean frames in
+        [lo_ns, hi_ns], NaN where fewer than 3 measurements."""
+        rows = [f.look[(f.out == ident) & f.clean] for f in self._frames if lo_ns <= f.stamp <= hi_ns]
+        v = np.concatenate(rows) if rows else np.zeros((0, 2))
+        ok = np.isfinite(v)
+        return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(2)])
+
+    def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Chi-square between two (2,) looks (0 for a part either lacks)."""
+        s = np.array([self.cfg.offline_intensity_sigma, self.cfg.offline_height_sigma_m])
+        r = (a - b) / (np.sqrt(2.0) * s)
+        return float(np.nansum(r * r))
+
+    def _swap(self, force: bool) -> bool:
+        """Decide the earliest decidable spell of contact; True if it exchanged two ids."""
+        frames = list(self._frames)
+        if not frames:
+            return False
+        newest, oldest = frames[-1].stamp, frames[0].stamp
+        w = round(self.cfg.offline_window_s * 1e9)
+        spells: dict[tuple[int, int], list[tuple[int, float]]] = {}
+        for k, f in enumerate(frames):
+            for (a, b), dist in zip(f.out[f.pairs].tolist(), f.dist.tolist()):
+                spells.setdefault((min(a, b), max(a, b)), []).append((k, dist))
+        for (a, b), hits in sorted(spells.items(), key=lambda kv: kv[1][0][0]):
+            for spell in _runs(hits, gap=3):
+                k0, k1 = spell[0][0], spell[-1][0]
+                key = (a, b, frames[k0].stamp)
+                if key in self._decided:
+                    continue
+                # decided once its after-window is in, or before its first frames are given out
+                ripe = frames[k1].stamp + w <= newest or frames[k0].stamp <= oldest + 2 * self.EVERY * self._step_ns
+                if not (ripe or force):
+                    continue
+                self._decided.add(key)
+                t0, t1 = frames[k0].stamp, frames[k1].stamp
+                before = [self._looks(x, t0 - w, t0 - 1) for x in (a, b)]
+                after = [self._looks(x, t1 + 1, t1 + w) for x in (a, b)]
+                keep = self._mismatch(before[0], after[0]) + self._mismatch(before[1], after[1])
+                swap = self._mismatch(before[0], after[1]) + self._mismatch(before[1], after[0])
+                if keep - swap > self.cfg.offline_margin:
+                    at = min(spell, key=lambda h: h[1])[0]
+                    self._rename(frames[at:], {a: b, b: a})
+                    self.swaps += 1
+                    return True
+        return False
+
+    def _link(self, force: bool) -> bool:
+        """Stitch ended tracks to later-started ones; True if any."""
+        frames = list(self._frames)
+        if not frames:
+            return False
+        cfg = self.cfg
+        newest = frames[-1].stamp
+        w = round(cfg.offline_window_s * 1e9)
+        first: dict[int, tuple[int, np.ndarray]] = {}
+        last: dict[int, tuple[int, np.ndarray]] = {}
+        for f in frames:
+            for o, p in zip(f.out.tolist(), f.xy):
+                first.setdefault(o, (f.stamp, p))
+                last[o] = (f.stamp, p)
+        ended = [o for o, (t, _) in last.items() if t < newest - cfg.max_lost_s * 1e9 or force]
+        started = [o for o, (t, _) in first.items() if t > frames[0].stamp and o not in self._linked
+                   and (t + w <= newest or force)]
+        cost = np.full((len(ended), len(started)), np.inf)
+        for i, e in enumerate(ended):
+            te, pe = last[e]
+            look_e = self._looks(e, te - w, te)
+            for j, s in enumerate(started):
+                ts, ps = first[s]
+                gap = (ts - te) * 1e-9
+                if not 0 < gap <= cfg.offline_link_max_s or (e, s, -1) in self._decided:
+                    continue
+                reach = 1.0 + cfg.offline_link_speed_mps * gap
+                d = float(np.linalg.norm(ps - pe))
+                if d <= reach:
+                    cost[i, j] = (d / reach) ** 2 + self._mismatch(look_e, self._looks(s, ts, ts + w))
+        ok = np.isfinite(cost) & (cost <= cfg.offline_margin)
+        if not ok.any():
+            return False
+        rows, cols = linear_sum_assignment(np.where(ok, cost, 1e9))
+        pairs = [(ended[r], started[c]) for r, c in zip(rows, cols) if ok[r, c]]
+        for e, s in pairs:
+            self._rename(frames, {s: e})
+            self._linked.add(s)
+            self.links += 1
+        for i, e in enumerate(ended):  # a pair looked at once is not looked at again
+            for j, s in enumerate(started):
+                if np.isfinite(cost[i, j]):
+                    self._decided.add((e, s, -1))
+        return bool(pairs)
+
+    def _rename(self, frames: list[_Frame], rename: dict[int, int]) -> None:
+        """Offline ids renamed in these frames and in the frames to come."""
+        for f in frames:
+            f.out = np.array([rename.get(int(o), int(o)) for o in f.out], np.int64)
+        self._map = {r: rename.get(o, o) for r, o in self._map.items()}
+
+
+def _runs(hits: list[tuple[int, float]], gap: int) -> list[list[tuple[int, float]]]:
+    """(frame, distance) hits in frame order split where more than `gap` frames pass without one."""
+    out: list[list[tuple[int, float]]] = []
+    for h in hits:
+        if out and h[0] - out[-1][-1][0] <= gap:
+            out[-1].append(h)
+        else:
+            out.append([h])
+    return out
+
+
+def relabel(result, points: dict | None, mapping: dict[int, int]):
+    """A FrameResult (before body capture) and its {track id: points} with the tracks renamed by
+    `mapping` ({online id: offline id}), its rows in the new ids' order."""
+    import dataclasses
+
+    if all(k == v for k, v in mapping.items()):
+        return result, points
+    new = np.array([mapping.get(int(i), int(i)) for i in result.track_ids], np.int64)
+    order = np.argsort(new, kind="stable")
+    lookup = dict(zip(result.track_ids.tolist(), new.tolist()))
+    point_track = np.array([lookup.get(int(i), int(i)) if i >= 0 else -1 for i in result.point_track], np.int32)
+    rows = {k: getattr(result, k)[order] for k in ("position", "velocity", "size", "n_points", "confidence")}
+    out = dataclasses.replace(result, track_ids=new[order], point_track=point_track, **rows)
+    return out, None if points is None else {lookup.get(k, k): v for k, v in points.items()}

@@ -1,0 +1,142 @@
+"""Identity through contact: the kit-intensity cue of the online tracker, the offline pass
+(swaps re-decided, broken tracks stitched), and `sportcap process --offline`."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from sportcap.records import Detections
+from sportcap.track import Tracker, TrackerConfig
+from sportcap.track.offline import Stitcher, relabel
+from sportcap.track.tracker import CONFIRMED, TrackState
+
+STEP_NS = 100_000_000  # 10 Hz
+LIGHT, DARK = 130.0, 65.0  # the two kits' median intensities
+
+
+def huddle(rng, frames=80):
+    """(K, 2, 2) truth of two players of one stature who walk up to each other (1 m/s), stand in
+    contact 0.35 m apart for 2 s, each stepping about, and walk on (1.5 m/s) the way the other came."""
+    t = np.arange(frames) * 0.1
+    x = np.where(t < 3.0, t - 3.0, np.maximum(t - 5.0, 0.0) * 1.5)
+    truth = np.stack([np.column_stack([x, np.full(frames, 0.175)]), np.column_stack([-x, np.full(frames, -0.175)])], 1)
+    return truth + rng.normal(0, 0.05, truth.shape) * ((t > 3.0) & (t < 5.0))[:, None, None]
+
+
+def detections(k, xy, intensity, rng, noise=0.12):
+    xy = xy + rng.normal(0, noise, xy.shape)
+    return Detections(k * STEP_NS, np.column_stack([xy, np.full(len(xy), 1.8)]), np.tile([0.5, 0.4, 1.8], (len(xy), 1)),
+                      np.full(len(xy), 60), np.full(len(xy), 0.95), intensity=intensity)
+
+
+def owners(tracker, truth, frames):
+    """Per reported track id, the players (0 = light, 1 = dark) it was nearest to, frame by frame."""
+    seen: dict[int, list[int]] = {}
+    for k, det in enumerate(frames):
+        for s in tracker.update(det):
+            seen.setdefault(s.track_id, []).append(int(np.argmin(np.linalg.norm(truth[k] - s.position[:2], axis=1))))
+    return seen
+
+
+def test_kit_intensity_keeps_opponents_apart_in_contact():
+    swapped = {True: 0, False: 0}
+    for seed in range(12):
+        for kit in (True, False):
+            rng = np.random.default_rng(seed)
+            truth = huddle(rng)
+            light = np.array([LIGHT, DARK]) * rng.uniform(0.93, 1.07, (len(truth), 2)) if kit else np.full((len(truth), 2), np.nan)
+            frames = [detections(k, truth[k], light[k], rng) for k in range(len(truth))]
+            seen = owners(Tracker(), truth, frames)
+            # a track that ends on the other player than it began on swapped them
+            swapped[kit] += sum(o[0] != o[-1] for o in seen.values() if len(o) > 10)
+    assert swapped[True] == 0, swapped
+    assert swapped[False] > 0, swapped  # the test can fail: without the kits, contact confuses them
+
+
+def state(tid, xy, top=1.8, intensity=LIGHT, n=60):
+    return TrackState(tid, np.array([*xy, top]), np.zeros(2), np.array([0.5, 0.4, 1.8]), n, 0.95, CONFIRMED, 10, 10, 0.0,
+                      0, (), top, intensity)
+
+
+def run_stitcher(frames, cfg=None):
+    """Stitcher output: per frame {online id: offline id}."""
+    s = Stitcher(cfg or TrackerConfig(offline=True))
+    out = [m for k, tracks in enumerate(frames) for _, m in s.push(k * STEP_NS, tracks, k)]
+    return out + [m for _, m in s.flush()], s
+
+
+def test_offline_pass_undoes_a_swap_in_contact():
+    # Two players, light (id 1) and dark (id 2), meet and part at frame 50; the online tracker
+    # gave each the other's id from their closest approach on.
+    frames = []
+    for k in range(110):
+        x = abs(k - 50) * 0.05
+        light, dark = (-x, 0.2), (x, -0.2)
+        ids = (1, 2) if k < 50 else (2, 1)
+        frames.append([state(ids[0], light, 1.70, LIGHT), state(ids[1], dark, 1.90, DARK)])
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 1 and len(maps) == 110
+    for k, (m, tracks) in enumerate(zip(maps, frames)):
+        assert {m[t.track_id]: t.intensity for t in tracks} == {1: LIGHT, 2: DARK}, k
+    # no swap is made between two players who look alike
+    same = [[state(1, (-abs(k - 50) * 0.05, 0.2)), state(2, (abs(k - 50) * 0.05, -0.2))] for k in range(110)]
+    maps, s = run_stitcher(same)
+    assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
+
+
+def test_offline_pass_stitches_a_broken_track():
+    # A dark player (id 3) unseen for 2.5 s, past the tracker's max_lost_s, comes back as id 7 where
+    # he could have run; a light player (id 8) starts at the same time far away.
+    frames = []
+    for k in range(140):
+        xy = (0.3 * k * 0.1 * 10 / 10, 0.0)
+        row = [state(5, (-20.0, 5.0), 1.75, LIGHT)]
+        if k < 40:
+            row.append(state(3, xy, 1.85, DARK))
+        elif k >= 65:
+            row += [state(7, xy, 1.85, DARK), state(8, (25.0, -10.0), 1.6, LIGHT)]
+        frames.append(row)
+    maps, s = run_stitcher(frames)
+    assert s.links == 1
+    assert all(m.get(7, 3) == 3 and m.get(8, 8) == 8 for m in maps)
+    maps, s = run_stitcher(frames, TrackerConfig(offline=True, offline_link_max_s=2.0))  # the gap is 2.5 s
+    assert s.links == 0
+
+
+def test_relabel_reorders_rows_and_points():
+    from sportcap.records import FrameResult
+
+    fr = FrameResult(0, 0, np.zeros((3, 3), np.float32), np.array([1, 2, -1], np.int32), np.array([1, 2]),
+                     np.array([[0.0, 0, 1.8], [5.0, 0, 1.7]]), np.zeros((2, 2)), np.ones((2, 3)), np.array([10, 20]),
+                     np.array([0.9, 0.8]))
+    out, pts = relabel(fr, {1: np.ones((1, 5))}, {1: 9, 2: 2})
+    assert out.track_ids.tolist() == [2, 9] and out.n_points.tolist() == [20, 10]
+    assert out.point_track.tolist() == [9, 2, -1] and list(pts) == [9]
+    assert relabel(fr, None, {1: 1, 2: 2})[0] is fr
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    from sportcap.sim.session import SimConfig, simulate
+
+    out = tmp_path_factory.mktemp("offline")
+    simulate(SimConfig(venue="basketball", sensors="basketball-2x-os1-64", scenario="screens", players=6,
+                       duration_s=3.0, seed=31), out, progress=False)
+    return out
+
+
+def test_process_offline_writes_the_same_frames(session, tmp_path):
+    runs = {}
+    for name, extra in (("online", []), ("offline", ["--offline"])):
+        r = subprocess.run([sys.executable, "-m", "sportcap.cli", "process", str(session / "session.mcap"), "--out",
+                            str(tmp_path / name), "--no-pose", "--quiet", "--venue", "basketball", *extra],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        runs[name] = json.loads((tmp_path / name / "summary.json").read_text())
+        runs[name + "_rows"] = (tmp_path / name / "tracks.csv").read_text().splitlines()
+    assert runs["online"]["offline"] is None and set(runs["offline"]["offline"]) == {"swaps", "links"}
+    assert runs["offline"]["frames"] == runs["online"]["frames"]
+    assert len(runs["offline_rows"]) == len(runs["online_rows"])  # every frame's tracks written, renamed at most
