@@ -21,6 +21,8 @@ import ctypes.util
 import functools
 import os
 
+from sportcap.errors import ConfigError
+
 ENV = "SPORTCAP_ALLOCATOR"  # "system" leaves the C library's allocator as it is
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's malloc.h
 _MMAP_THRESHOLD = 1 << 30  # requests below this come from the heap
@@ -33,7 +35,7 @@ def keep_freed_memory() -> bool:
     library is not glibc (macOS, musl), which then behave as before."""
     choice = os.environ.get(ENV, "keep")
     if choice not in ("keep", "system"):
-        raise ValueError(f"{ENV}={choice!r}: expected 'keep' (the default) or 'system'")
+        raise ConfigError(f"{ENV}={choice!r}: expected 'keep' (the default) or 'system'")
     if choice == "system":
         return False
     mallopt = _libc_function("mallopt", (ctypes.c_int, ctypes.c_int), ctypes.c_int)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -17,6 +18,7 @@ def _motions_import(args) -> int:
     from sportcap.motion.importer import ImportFailure, find_files, import_paths
 
     files = find_files(args.paths)
+    _refuse_overwriting([args.out], *files, args.body)
     if not files:
         print(f"sportcap motions import: no mocap files found in {' '.join(map(str, args.paths))}", file=sys.stderr)
         return 1
@@ -69,6 +71,7 @@ def _motions_render(args) -> int:
     from sportcap.motion import library
     from sportcap.motion.render import render
 
+    _refuse_overwriting([args.out], args.library or library.DEFAULT_LIBRARY, args.body)
     clip = _find_clip(library.read(args.library or library.DEFAULT_LIBRARY), args.clip)
     out = render(load_body_model(args.body), clip, args.out, n_frames=args.frames)
     print(f"wrote {out}")
@@ -82,20 +85,37 @@ def _bench_body(args) -> int:
     return 0
 
 
+def _config_show(args) -> int:
+    import yaml
+
+    from sportcap.config import to_mapping
+    from sportcap.process import PipelineConfig
+
+    print(yaml.safe_dump(to_mapping(PipelineConfig.load(args.name)), sort_keys=False), end="")
+    return 0
+
+
 def _process(args) -> int:
     if not args.log.exists():  # before the heavy imports: a mistyped path answers at once
         from sportcap.errors import InputError
 
         raise InputError(f"{args.log}: no such file or folder")
-    from sportcap.process import PipelineConfig, process
+    from sportcap.device import describe, resolve_device
+    from sportcap.process import OUTPUTS, PipelineConfig, process
 
-    cfg = PipelineConfig.load(args.config)
-    if args.venue:
-        cfg = dataclasses.replace(cfg, venue=args.venue)
-    if args.no_pose or args.checkpoint:
-        pose = dataclasses.replace(cfg.pose, enabled=not args.no_pose, checkpoint=args.checkpoint or cfg.pose.checkpoint)
-        cfg = dataclasses.replace(cfg, pose=pose)
-    s = process(args.log, args.out, cfg, calibration=args.calibration, progress=not args.quiet)
+    device = resolve_device(args.device)
+    cfg = PipelineConfig.load(args.config).with_overrides(args.venue, False if args.no_pose else None, args.checkpoint)
+    if args.offline:
+        cfg = dataclasses.replace(cfg, tracker=dataclasses.replace(cfg.tracker, offline=True))
+    if args.roster or args.no_analytics:
+        cfg = dataclasses.replace(cfg, analytics=dataclasses.replace(cfg.analytics, enabled=not args.no_analytics,
+                                                                     roster=args.roster or cfg.analytics.roster))
+    # the config file here; the log, calibration and the rest: process() checks them
+    _refuse_overwriting([args.out / n for n in (*OUTPUTS.values(), "summary.json")], args.config)
+    if cfg.pose.enabled and device != "cpu":
+        print(f"pose network on {describe(device)}", file=sys.stderr)
+    s = process(args.log, args.out, cfg, calibration=args.calibration, progress=not args.quiet, metadata=args.metadata,
+                device=device)
     for w in s["warnings"]:
         print(f"warning: {w}", file=sys.stderr)
     ms = dict(s["per_stage_ms"])
@@ -106,9 +126,114 @@ def _process(args) -> int:
         f"processed {s['frames']} frames ({s['points_per_frame']} points each) into {s['tracks']} tracks in {s['seconds']:.1f} s "
         f"({s['frames_per_s']} frames/s; ms per frame: {stages}); wrote {', '.join(s['outputs'])} in {args.out}"
     )
+    if s["interrupted"]:
+        print(f"sportcap: {args.log}: interrupted ({s['interrupted']}) after {s['frames']} frames; those are written, "
+              "marked interrupted in summary.json", file=sys.stderr)
+        return 128 + int(getattr(signal, s["interrupted"]))
     if s["damaged"]:
         print(f"sportcap: {args.log}: the log is damaged; processed what could be read (see the warnings)", file=sys.stderr)
         return 1
+    return 0
+
+
+def _convert(args) -> int:
+    from sportcap.convert import convert
+
+    s = convert(args.input, args.out, metadata=args.metadata, calibration=args.calibration, progress=not args.quiet,
+                compression=args.compression)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    dropped = sum(c["sweeps_dropped"] for c in s["sensors"].values())
+    print(f"converted {s['sweeps']} sweeps ({s['points']} points) of {len(s['sensors'])} sensors ({', '.join(s['sensors'])}) "
+          f"from {s['input']} in {s['seconds']:.1f} s ({s['sweeps_per_s']} sweeps/s)"
+          + (f"; {dropped} sweeps skipped" if dropped else "") + f"; wrote {s['out']}")
+    return 1 if dropped else 0
+
+
+def _calibrate(args) -> int:
+    from sportcap.calibrate import calibrate, check, read_marks, report_table, write_calibration
+    from sportcap.errors import InputError
+    from sportcap.formats import open_log
+    from sportcap.ingest import read_calibration
+    from sportcap.venue import load_venue
+
+    if not args.log.exists():
+        raise InputError(f"{args.log}: no such file or folder")
+    if args.check is None and args.out is None:
+        raise InputError("sportcap calibrate: give --out calibration.yaml (or --check CALIBRATION.yaml)")
+    _refuse_overwriting([args.out] if args.out else [], args.log, args.calibration, args.points, args.check)
+    warnings: list = []
+    source = open_log(args.log)
+    start = read_calibration(args.check or args.calibration) if (args.check or args.calibration) else source.poses
+    venue = load_venue(args.venue) if args.venue else None
+    marks, sigma = read_marks(args.points) if args.points else ([], 0.05)
+    sweeps = source.read(on_error=warnings.append)
+    kw = {"venue": venue, "marks": marks, "mark_sigma_m": sigma, "n_sweeps": args.sweeps, "progress": not args.quiet}
+    if args.check:
+        rows, cal = check(sweeps, start, tolerance_cm=args.tolerance_cm, tolerance_deg=args.tolerance_deg, **kw)
+    else:
+        rows, cal = None, calibrate(sweeps, start, **kw)
+    for w in warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(report_table(cal))
+    if args.out:
+        header = f"sportcap calibrate {args.log}" + (f" --venue {args.venue}" if args.venue else "")
+        write_calibration(args.out, cal, header)
+        print(f"wrote {args.out}")
+    if rows is None:
+        return 0
+    bad = [r for r in rows if not r.ok]
+    for r in rows:
+        state = "DISAGREES" if not r.ok else "ok"
+        print(f"{r.sensor}: {state}: given pose {r.translation_cm:.1f} cm and {r.rotation_deg:.2f} deg from its estimate")
+    if bad:
+        off = ", ".join(f"{r.sensor} is off by {r.translation_cm:.1f} cm and {r.rotation_deg:.2f} deg" for r in bad)
+        print(f"sportcap calibrate: {args.check}: {off}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _batch(args) -> int:
+    from sportcap.batch.run import main_batch
+
+    return main_batch(args)
+
+
+def _analytics(args) -> int:
+    from sportcap.analytics import run
+    from sportcap.analytics.pipeline import OUTPUTS
+
+    _refuse_overwriting([Path(args.result) / n for n in OUTPUTS], args.roster, args.config)
+    s = run(args.result, args.config, roster=args.roster)
+    for w in s["warnings"]:
+        print(f"warning: {w}", file=sys.stderr)
+    teams = ", ".join(f"{n} {t}" for t, n in s["teams"].items())
+    print(f"analysed {s['players']} tracks ({teams}) over {s['frames']} frames ({s['duration_s']:.1f} s) in {s['seconds']:.1f} s; "
+          f"{s['speed_spikes']} speed and {s['accel_spikes']} acceleration spikes capped; {len(s['warnings'])} warnings; "
+          f"wrote {', '.join(s['outputs'])} in {args.result}")
+    return 0
+
+
+def _export(args) -> int:
+    from sportcap.formats import lineup, metrica_epts, tracab
+
+    if args.format == "rerun":
+        from sportcap.export.rerun_log import write_team_recording
+
+        s = write_team_recording(args.result, args.out, progress=not args.quiet, venue=args.venue)
+        print(f"wrote {s['path']} ({s['frames']} frames, {s['players']} players, teams {', '.join(s['teams']) or 'none'}) "
+              f"with the recording id of {s['session']}: open both, `rerun {s['session']} {s['path']}`")
+        return 0
+    session = lineup.read_session(args.result, venue=args.venue)
+    paths = {"tracab": tracab, "metrica-epts": metrica_epts}[args.format].write(session, args.out, progress=not args.quiet)
+    for w in session.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if session.dropped:
+        print(f"warning: {session.dropped} rows left out: a second track of the same player in a frame", file=sys.stderr)
+    teams = ", ".join(f"{t} {len(session.team(t))}" for t in lineup.TEAMS if session.team(t))
+    print(f"exported {len(session.frames)} frames at {session.frame_rate} Hz, {len(session.players)} players ({teams}"
+          f"{'; no players.csv: one team, track ids as jerseys' if session.single_team else ''}) as {args.format}; "
+          f"wrote {', '.join(str(p) for p in paths)}")
     return 0
 
 
@@ -135,7 +260,7 @@ def _bench_pipeline(args) -> int:
 def _bench_tracking(args) -> int:
     from sportcap.bench import bench_tracking
 
-    rows = bench_tracking(args.workdir, tuple(args.seeds), tuple(args.scenarios), args.duration, args.players)
+    rows = bench_tracking(args.workdir, tuple(args.seeds), tuple(args.scenarios), args.duration, args.players, args.config)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0
@@ -157,7 +282,11 @@ def _train(args) -> int:
     if args.restart_schedule and not args.init:
         print("sportcap train: --restart-schedule needs --init", file=sys.stderr)
         return 2
-    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=args.device, init=args.init,
+    from sportcap.device import resolve_device
+
+    device = resolve_device(args.device) if args.device else None  # None: cuda where there is one, else cpu
+    _refuse_overwriting([Path(args.out) / n for n in ("last.pt", "model.pt", "log.jsonl", "val.json")], args.config, args.init)
+    train(cfg, args.out, data_dir=args.data, resume=not args.restart, device=device, init=args.init,
           restart_schedule=args.restart_schedule)
     return 0
 
@@ -192,13 +321,17 @@ def _bench_samples(args) -> int:
 
 
 def _simulate(args) -> int:
+    from sportcap.sim.scenarios import SPORT
     from sportcap.sim.session import SimConfig, simulate
 
+    venue = args.venue or SPORT.get(args.scenario, "football")
     cfg = SimConfig(
-        venue=args.venue, sensors=args.sensors or _default_rig(args.venue), players=args.players,
-        duration_s=args.duration, seed=args.seed, scenario=args.scenario or _default_scenario(args.venue),
+        venue=venue, sensors=args.sensors or _default_rig(venue), players=args.players,
+        duration_s=args.duration, seed=args.seed, scenario=args.scenario or _default_scenario(venue),
         motions=args.motions, motion_split=args.motion_split, sim_rate_hz=args.sim_rate,
     )
+    _refuse_overwriting([args.out / n for n in ("session.mcap", "gt.npz", "gt_tracks.txt", "scene.json")],
+                        cfg.sensors, cfg.motions, cfg.venue)
     r = simulate(cfg, args.out, progress=not args.quiet)
     print(
         f"simulated {r.frames} frames ({r.sweeps} sweeps, {r.points / max(r.sweeps, 1):.0f} points a sweep) "
@@ -221,6 +354,7 @@ def _default_scenario(venue: str) -> str:
 def _render_frame(args) -> int:
     from sportcap.sim.render import render_frame
 
+    _refuse_overwriting([args.out], *Path(args.session).glob("*"))
     out = render_frame(Path(args.session), args.frame, Path(args.out))
     print(f"wrote {out}")
     return 0
@@ -233,6 +367,8 @@ def _demo(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from sportcap.sim.scenarios import SCENARIOS
+
     p = argparse.ArgumentParser(prog="sportcap", description="Multi-LiDAR player tracking and Sparkle body capture.")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -244,12 +380,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=_demo)
 
     s = sub.add_parser("simulate", help="simulate a multi-LiDAR session of play with ground truth")
-    s.add_argument("--venue", default="football", help="venue name in configs/venues or a venue YAML (default football)")
+    s.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML (default: the scenario's sport's, football)")
     s.add_argument("--players", type=int, default=22, help="number of people on the field (default 22)")
     s.add_argument("--duration", type=float, default=60.0, help="seconds of play (default 60)")
     s.add_argument("--sensors", default=None, help="sensor rig YAML (default: configs/sensors/football-4x-os1-128.yaml, or the basketball rig)")
     s.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same files")
-    s.add_argument("--scenario", choices=("open", "corner", "basketball"), default=None, help="kind of play (default: open, or basketball)")
+    s.add_argument("--scenario", choices=SCENARIOS, default=None,
+                   help="kind of play, on its sport's venue (default: open, or basketball; sportcap/sim/play.py describes each)")
     s.add_argument("--motions", default=None, help="motion library .npz or folder of BVH / DeepMimic files (default: built-in)")
     s.add_argument("--motion-split", choices=("train", "val"), default=None,
                    help="only motion clips whose trial is in Sparkle's train or val split (val: motion never trained on)")
@@ -258,16 +395,85 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     s.set_defaults(func=_simulate)
 
+    co = sub.add_parser("config", help="pipeline configs: show every setting a config runs with").add_subparsers(dest="action", required=True)
+    cs = co.add_parser("show", help="print a pipeline config's every key and value as YAML (its file holds only what it changes)")
+    cs.add_argument("name", nargs="?", default=None, help="a name in configs/pipeline or a YAML (default: default)")
+    cs.set_defaults(func=_config_show)
+
     pr = sub.add_parser("process", help="track the players of a recorded multi-LiDAR MCAP log")
-    pr.add_argument("log", type=Path, help="MCAP log with ROS 2 PointCloud2 or foxglove.PointCloud topics")
+    pr.add_argument("log", type=Path, help="the recording: sportcap MCAP, Ouster pcap / OSF, Velodyne pcap, ROS 1 / ROS 2 bag, "
+                                           "MCAP of ROS messages, PCD file or folder (recognised by content)")
     pr.add_argument("--out", required=True, type=Path, help="output folder")
     pr.add_argument("--config", default=None, help="pipeline YAML or a name in configs/pipeline (default: default, the bodies fitted to the points at one network window a frame; fit: two fitted windows a frame, blended, about half the frame rate)")
     pr.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML, whose activity zone is cropped to (default: the config's, football)")
     pr.add_argument("--calibration", default=None, help="sensor poses YAML, instead of the log's /tf")
     pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")
     pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture: tracking only")
+    pr.add_argument("--offline", action="store_true",
+                    help="correct identities with hindsight (tracker.offline: contacts re-decided, broken tracks stitched; output held 12 s back)")
+    pr.add_argument("--roster", default=None, help="roster YAML naming tracks (team, jersey, name) for the analytics")
+    pr.add_argument("--no-analytics", action="store_true", help="no players.csv, team.csv, report.html or analytics.rrd")
+    pr.add_argument("--device", default="cpu", help="torch device of the pose network: cpu (default), cuda, cuda:N, mps; "
+                    "an error where there is no such device")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
+    pr.add_argument("--metadata", action="append", default=None, metavar="PATH",
+                    help="an Ouster pcap's metadata JSON (default: the .json beside it), or a PCD folder's poses file; repeatable")
     pr.set_defaults(func=_process)
+
+    cv = sub.add_parser("convert", help="write any recording sportcap reads (pcap, bag, PCD, OSF) as sportcap's LiDAR MCAP")
+    cv.add_argument("input", type=Path, help="the recording (recognised by content, as process reads it)")
+    cv.add_argument("--out", required=True, type=Path, help="MCAP file to write (written under a temporary name, then renamed)")
+    cv.add_argument("--metadata", action="append", default=None, metavar="PATH",
+                    help="an Ouster pcap's metadata JSON (default: the .json beside it), or a PCD folder's poses file; repeatable")
+    cv.add_argument("--calibration", default=None, help="sensor poses YAML (sensors: {name: {translation, rotation}}), for "
+                                                          "recordings without them (a pcap has none)")
+    cv.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd", help="chunk compression (default zstd)")
+    cv.add_argument("--quiet", action="store_true", help="no progress bar")
+    cv.set_defaults(func=_convert)
+
+    ca = sub.add_parser("calibrate", help="each sensor's pose from a log: floor levelled, sensors registered to the venue and each other")
+    ca.add_argument("log", type=Path, help="LiDAR log (the static scene of its first sweeps is used)")
+    ca.add_argument("--out", type=Path, default=None, help="calibration YAML to write (the --calibration format of process, with residuals)")
+    ca.add_argument("--venue", default=None, help="venue name in configs/venues or a venue YAML whose goals, flags, walls and hoops the rig is registered to")
+    ca.add_argument("--calibration", default=None, help="rough starting poses YAML (default: the log's /tf or metadata)")
+    ca.add_argument("--points", type=Path, default=None, help="MARKS.yaml: sensor-frame points marked with their venue coordinates")
+    ca.add_argument("--check", default=None, metavar="CALIBRATION.yaml", help="check this calibration: name each sensor whose pose is off, by how much (exit 1 if any)")
+    ca.add_argument("--sweeps", type=int, default=20, help="first sweeps per sensor whose static scene is used (default 20)")
+    ca.add_argument("--tolerance-cm", type=float, default=5.0, help="with --check: largest translation error passed (default 5 cm)")
+    ca.add_argument("--tolerance-deg", type=float, default=0.3, help="with --check: largest rotation error passed (default 0.3 deg)")
+    ca.add_argument("--quiet", action="store_true", help="no progress bar")
+    ca.set_defaults(func=_calibrate)
+
+    ba = sub.add_parser("batch", help="process many logs (a manifest or a folder), resumable, on this machine or a Ray cluster")
+    ba.add_argument("manifest", type=Path, help="manifest YAML (logs: [{name, log, gt, venue, calibration, config}]) or a folder of .mcap logs")
+    ba.add_argument("--out", required=True, type=Path, help="output folder: OUT/<name>/ per log (what `process` writes), OUT/batch.json, OUT/batch.csv")
+    ba.add_argument("--jobs", type=int, default=1, help="logs processed at once (default 1)")
+    ba.add_argument("--engine", choices=("local", "ray"), default="local", help="local: a process pool here (default); ray: Ray tasks")
+    ba.add_argument("--address", default=None, help="with --engine ray: the cluster to join (default: a local Ray started for the run)")
+    ba.add_argument("--threads", type=int, default=None, help="torch threads per log (default: the cores divided by --jobs; 1 per task on a Ray cluster)")
+    ba.add_argument("--retries", type=int, default=2, help="further tries of a log whose worker died (default 2)")
+    ba.add_argument("--config", default=None, help="pipeline config of the logs that name none (default: default)")
+    ba.add_argument("--venue", default=None, help="venue of the logs that name none (default: the config's)")
+    ba.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's)")
+    ba.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture: tracking only")
+    ba.add_argument("--quiet", action="store_true", help="no progress bar (a line per finished log still)")
+    ba.set_defaults(func=_batch)
+
+    an = sub.add_parser("analytics", help="physical, body and team metrics of a result folder: players.csv, team.csv, report.html")
+    an.add_argument("result", type=Path, help="result folder of `sportcap process` (tracks.csv, and bodies.npz if captured)")
+    an.add_argument("--config", default=None, help="analytics YAML or a name in configs/analytics (default: default)")
+    an.add_argument("--roster", default=None, help="roster YAML naming tracks: players: [{track, at, team, jersey, name}]")
+    an.set_defaults(func=_analytics)
+
+    ex = sub.add_parser("export", help="a result folder as TRACAB or Metrica EPTS tracking data (kloppy reads both), or its rerun team layer")
+    ex.add_argument("result", type=Path, help="result folder of `sportcap process` (tracks.csv; players.csv of `sportcap analytics` for teams)")
+    ex.add_argument("--format", required=True, choices=("tracab", "metrica-epts", "rerun"),
+                    help="tracab: tracab_raw.dat + tracab_metadata.json; metrica-epts: epts_raw.txt + epts_metadata.xml; "
+                         "rerun: analytics.rrd (teams, shapes, labels) to open with session.rrd")
+    ex.add_argument("--out", required=True, type=Path, help="output folder")
+    ex.add_argument("--venue", default=None, help="venue for the pitch size (default: the result's summary.json, else football)")
+    ex.add_argument("--quiet", action="store_true", help="no progress bar")
+    ex.set_defaults(func=_export)
 
     ev = sub.add_parser("eval", help="score tracks against ground truth (MOTA, IDF1, HOTA); `sportcap eval --help`", add_help=False)
     ev.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -311,7 +517,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=None, help="override the config's training steps")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config value (dotted key, YAML value), e.g. --set model.swing_twist_init=false; repeatable")
-    t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu)")
+    t.add_argument("--device", default=None, help="torch device (default: cuda when available, else cpu); "
+                   "a named device that is not there is an error")
     t.add_argument("--restart", action="store_true", help="ignore OUT/last.pt instead of resuming from it")
     t.add_argument("--init", default=None, help="start from this checkpoint's weights and step count (fine-tuning; fresh optimiser)")
     t.add_argument("--restart-schedule", action="store_true",
@@ -329,7 +536,7 @@ def build_parser() -> argparse.ArgumentParser:
     bs.set_defaults(func=_bench_samples)
     bm = b.add_parser("motion", help="foot skating of the simulator's body motion against the captured clips")
     bm.add_argument("--seed", type=int, default=201, help="session seed (default 201)")
-    bm.add_argument("--scenario", default="open", choices=("open", "corner", "basketball"), help="kind of play (default open)")
+    bm.add_argument("--scenario", default="open", choices=SCENARIOS, help="kind of play (default open)")
     bm.add_argument("--players", type=int, default=22, help="players (default 22)")
     bm.add_argument("--duration", type=float, default=30.0, help="seconds (default 30)")
     bm.add_argument("--split", default="val", choices=("train", "val"), help="motion split (default val)")
@@ -363,36 +570,68 @@ def build_parser() -> argparse.ArgumentParser:
                          "system-allocator: the C library's allocator as it is, each run in a child process; "
                          "config:NAME: another pipeline config (a name in configs/pipeline or a YAML), in this process")
     bl.set_defaults(func=_bench_pipeline)
-    bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline on simulated sessions (MOTA, IDF1, HOTA, IDs, fps)")
+    bt = b.add_parser("tracking", help="our tracker vs a DBSCAN + Hungarian baseline per scenario and rig on simulated sessions "
+                                       "(MOTA, IDF1, HOTA, ID switches by cause, fps)")
     bt.add_argument("--workdir", default="out/bench", type=Path, help="where sessions are simulated once and reused (default out/bench)")
     bt.add_argument("--seeds", type=int, nargs="+", default=[101, 102], help="simulation seeds (default 101 102; the tests use others)")
-    bt.add_argument("--scenarios", nargs="+", default=["open", "corner"], choices=("open", "corner", "basketball"), help="kinds of play")
+    bt.add_argument("--scenarios", nargs="+", default=["open", "corner", "basketball"], metavar="CASE",
+                    help="cases (sportcap/track/benchmark.py: open, open-4x-vlp16, open-8x-os1-128, corner, free-kick, "
+                         "celebration, fifa-drill, basketball, screens, post-up, rebound; default open corner basketball)")
     bt.add_argument("--duration", type=float, default=60.0, help="seconds per session (default 60)")
-    bt.add_argument("--players", type=int, default=None, help="people per session (default 25 open play, 12 corner)")
+    bt.add_argument("--players", type=int, default=None, help="people per session (default: the case's, 25 in football open play)")
+    bt.add_argument("--config", default=None, help="pipeline config whose detector and tracker run, a name in configs/pipeline or a YAML (default: default)")
     bt.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     bt.set_defaults(func=_bench_tracking)
     return p
 
 
 def main(argv=None) -> int:
-    from sportcap.allocator import keep_freed_memory
+    """Run a command; returns the exit status. What sportcap refuses on purpose (a SportcapError:
+    a bad input, config or output) and an OSError naming its file (no such file, disk full) are
+    one line `sportcap: ...` and status 1; an interrupt is status 128 + the signal (130 for
+    Ctrl-C); anything else is a bug and keeps its traceback."""
+    from sportcap.errors import SportcapError
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        keep_freed_memory()
-    except ValueError as e:
-        print(f"sportcap: {e}", file=sys.stderr)
+        return _run(argv)
+    except SportcapError as e:
+        print(f"sportcap: {_one_line(e)}", file=sys.stderr)
         return 1
+    except OSError as e:
+        if e.filename is None:
+            raise
+        print(f"sportcap: {e.filename}: {e.strerror or e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as e:  # run_control.Interrupted says which signal; Ctrl-C otherwise
+        signum = getattr(e, "signum", signal.SIGINT)
+        print(f"sportcap: {e if str(e) else 'interrupted'}", file=sys.stderr)
+        return 128 + int(signum)
+
+
+def _run(argv: list[str]) -> int:
+    from sportcap.allocator import keep_freed_memory
+
+    keep_freed_memory()
     if argv[:1] == ["eval"]:  # its own parser (argparse cannot pass "--help" through a subcommand)
         return _eval(argparse.Namespace(rest=argv[1:]))
     if argv[:1] == ["eval-pose"]:
         return _eval_pose(argparse.Namespace(rest=argv[1:]))
     args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ValueError, OSError) as e:  # our format errors are ValueErrors naming the file
-        print(f"sportcap: {e}", file=sys.stderr)
-        return 1
+    return int(args.func(args) or 0)
+
+
+def _refuse_overwriting(outputs, *inputs) -> None:
+    """OutputError when one of a command's outputs is one of its inputs (sportcap.atomic.check_not_inputs);
+    inputs that are not paths (None, a config name) are left out."""
+    from sportcap.atomic import check_not_inputs
+
+    check_not_inputs(outputs, [i for i in inputs if i is not None and Path(i).exists()])
+
+
+def _one_line(e: Exception) -> str:
+    lines = [ln for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+    return lines[0] + (f" (and {len(lines) - 1} more: {'; '.join(lines[1:])})" if len(lines) > 1 else "")
 
 
 if __name__ == "__main__":

@@ -124,7 +124,7 @@ def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
     )
 
 
-def _read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
+def read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
     """The YAML at path as Python data, with its `base:` file's sections under its own."""
     source = display_path(path)
     try:
@@ -146,7 +146,7 @@ def _read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
     base_path = (Path(path).parent / base).resolve()
     if base_path in chain or base_path == Path(path).resolve():
         raise ConfigError(f"{source}: base: {base} includes itself")
-    inherited = _read_mapping(base_path, (*chain, Path(path).resolve()))
+    inherited = read_mapping(base_path, (*chain, Path(path).resolve()))
     if not isinstance(inherited, dict):
         raise ConfigError(f"{source}: base: {base} is not a mapping")
     return {**inherited, **data}
@@ -157,7 +157,7 @@ def load_yaml(path: str | os.PathLike, schema: Any, overrides: tuple[tuple[str, 
     defaults filled in; `overrides` are (dotted key, YAML text) pairs set in the file's mapping
     before the check."""
     source = display_path(path)
-    data = _read_mapping(path)
+    data = read_mapping(path)
     for key, text in overrides:
         node = data
         *parents, leaf = key.split(".")
@@ -275,6 +275,20 @@ def setting(default: Any, lo: float = -math.inf, hi: float = math.inf, choices: 
     """A settings dataclass field: its default, and the bounds [lo, hi] (numbers) or the choices
     (text) a config value must keep to."""
     return dataclasses.field(default=default, metadata={"lo": lo, "hi": hi, "choices": choices})
+
+
+def check_bounds(settings: Any, section: str) -> None:
+    """ConfigError naming `section` and the key for a field of a settings dataclass outside its
+    declared bounds or choices (for settings built in code; from_mapping checks a file's values
+    before they get here)."""
+    for f in dataclasses.fields(settings):
+        value, lo, hi = getattr(settings, f.name), f.metadata.get("lo"), f.metadata.get("hi")
+        if lo is not None and isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ConfigError(f"{section}.{f.name}: expected a number in [{lo:g}, {hi:g}], got {value:g}")
+        choices = f.metadata.get("choices")
+        if choices and value not in choices:
+            raise ConfigError(f"{section}.{f.name}: expected one of {', '.join(map(str, choices))}, got {value!r}")
 
 
 def schema_for(cls: type) -> dict:

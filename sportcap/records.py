@@ -3,7 +3,8 @@
 Data flows one way: a format reader yields `SensorFrame`s (one sweep, sensor frame) placed by
 `SensorPose`s; ingest groups them into `Frame`s of `Scan`s (venue frame); detect hands
 `Detections` to track; the pipeline's per-frame output is a `FrameResult`, with the captured
-`Bodies` once the pose stage has run. `Venue` is the static scene every stage may consult.
+`Bodies` once the pose stage has run. `Venue` is the static scene every stage may consult; a
+`Problem` is what a reader reports about damage in its input while it reads on.
 
 Arrays are converted to the documented dtypes and their shapes checked on construction
 (ValueError), so a stage never has to guess what it was given. eq=False everywhere: the generated
@@ -134,8 +135,9 @@ class Detections:
     z = its top height. size: (D, 3) length, width, height. n_points: (D,) int64.
     confidence: (D,) float64 in [0, 1]. time_ns: (D,) int64 when each detection was seen (the mean
     time of its points: unsynchronised sensors see a frame's players up to ~180 ms apart, and a
-    sprinter moves 0.9 m in that time); None: all at stamp_ns. Arrays are converted to these
-    dtypes and checked.
+    sprinter moves 0.9 m in that time); None: all at stamp_ns. intensity: (D,) float64 median
+    intensity (reflectivity) of each detection's points, what its kit and skin return; None:
+    unknown (NaN for one detection). Arrays are converted to these dtypes and checked.
     """
 
     stamp_ns: int
@@ -144,6 +146,7 @@ class Detections:
     n_points: np.ndarray
     confidence: np.ndarray
     time_ns: np.ndarray | None = None
+    intensity: np.ndarray | None = None
 
     def __post_init__(self):
         conf = np.asarray(self.confidence)
@@ -163,6 +166,10 @@ class Detections:
         if t.shape != (d,):
             raise ValueError(f"Detections.time_ns: expected shape (D,) with D = len(confidence), got {t.shape}")
         object.__setattr__(self, "time_ns", t)
+        i = np.full(d, np.nan) if self.intensity is None else np.asarray(self.intensity, np.float64).reshape(-1)
+        if i.shape != (d,) or np.any(i < 0):
+            raise ValueError(f"Detections.intensity: expected (D,) values >= 0 or NaN with D = len(confidence), got {i.shape}")
+        object.__setattr__(self, "intensity", i)
 
     @classmethod
     def empty(cls, stamp_ns: int) -> Detections:
@@ -248,3 +255,21 @@ class FrameResult:
             # An empty frame may come as np.zeros(0) for any field.
             if got != shape and not (got == (0,) and shape[0] == 0):
                 raise ValueError(f"frame {self.frame}: {name} has shape {got}, expected {shape}")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """Something wrong with an input that reading went on past, as the readers report it.
+
+    kind: what went wrong, a short fixed name (e.g. "truncated", "bad_chunk", "no_z_field"), for
+    counting and tests; file: the input; message: one line, without the file; damaged: part of
+    the input was lost (a run that met it exits non-zero), else it was handled and only noted.
+    """
+
+    kind: str
+    file: str
+    message: str
+    damaged: bool = False
+
+    def __str__(self) -> str:
+        return f"{self.file}: {self.message}" if self.file else self.message

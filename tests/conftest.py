@@ -25,3 +25,21 @@ def body64(body):
     from sportcap.body.model import BodyModel
 
     return BodyModel(body.data).double()
+
+
+def load_tool(name: str):
+    """A script of tools/ as a module (tools/ is not a package)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(__file__), "..", "tools", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(f"tools_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="session")
+def tiny_session(tmp_path_factory):
+    """tools/fuzz_logs.py's session, simulated once: 2 s of basketball, 4 players, two VLP-16
+    (20 frames of about 50k points; session.mcap and gt.npz)."""
+    return load_tool("fuzz_logs").simulate_session(tmp_path_factory.mktemp("tiny_session")).parent

@@ -283,14 +283,14 @@ def _run_real(path: Path, tmp_path: Path) -> dict:
 
     from sportcap.calibrate import calibrate, write_calibration
     from sportcap.formats import open_log
-    from sportcap.process import PipelineConfig, process
+    from sportcap.process import OutputsConfig, PipelineConfig, process
 
     source = open_log(path)
     cal = tmp_path / "cal.yaml"
     write_calibration(cal, calibrate(source.read(), source.poses))
     cfg = PipelineConfig.load()
     cfg = dataclasses.replace(
-        cfg, rrd=False, result_mcap=False, pose=dataclasses.replace(cfg.pose, enabled=False), detector=DetectorConfig()
+        cfg, outputs=OutputsConfig(rrd=False, result_mcap=False), pose=dataclasses.replace(cfg.pose, enabled=False), detector=DetectorConfig()
     )
     return process(path, tmp_path / "out", cfg, calibration=str(cal), progress=False)
 

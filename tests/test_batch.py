@@ -78,13 +78,13 @@ def _rrd_content(path):
 
 
 def assert_same_outputs(ours: Path, theirs: Path):
-    """Every file alike: bytes, but session.rrd (its data) and summary.json (all but timings)."""
+    """Every file alike: bytes, but the .rrd files (their data) and summary.json (all but timings)."""
     names = sorted(p.name for p in theirs.iterdir())
     assert sorted(p.name for p in ours.iterdir()) == names
     assert {"tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json"} <= set(names)
     for name in names:
         a, b = ours / name, theirs / name
-        if name == "session.rrd":
+        if name.endswith(".rrd"):  # rerun row ids and start time differ run to run
             assert _rrd_content(a) == _rrd_content(b), name
         elif name == "summary.json":
             sa, sb = json.loads(a.read_text()), json.loads(b.read_text())

@@ -61,3 +61,20 @@ def test_bad_values_name_file_and_key(bad, message):
     with pytest.raises(ConfigError) as e:
         from_mapping(Outer, bad, "f.yaml", "sec")
     assert str(e.value) == message
+
+
+def test_config_show_prints_every_key_and_reads_back_as_the_same_config(tmp_path, capsys):
+    from sportcap.cli import main
+    from sportcap.process import PipelineConfig
+
+    assert main(["config", "show", "fit"]) == 0
+    shown = tmp_path / "shown.yaml"
+    shown.write_text(capsys.readouterr().out)
+    assert PipelineConfig.load(shown) == PipelineConfig.load("fit") != PipelineConfig()
+    assert "fit:" in shown.read_text() and "detector:" in shown.read_text()
+
+
+def test_the_default_pipeline_file_changes_nothing():
+    from sportcap.process import PipelineConfig
+
+    assert PipelineConfig.load("default") == PipelineConfig.load(None) == PipelineConfig()

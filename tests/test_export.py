@@ -137,7 +137,8 @@ def test_rrd_reads_back(frames, outputs):
     for path in ("/moving_points", "/tracks/boxes", "/tracks/trails", "/stats/num_tracks"):
         assert rows.get((path, False)) == n, path
     assert "AnnotationContext:context" in columns["/players"]
-    assert {"Boxes3D:centers", "Boxes3D:labels", "Boxes3D:colors"} <= columns["/tracks/boxes"]
+    assert {"Boxes3D:centers", "Boxes3D:colors"} <= columns["/tracks/boxes"]
+    assert "Points3D:labels" in columns["/tracks/labels"]  # the player's one label, above his head
     for tid in frames[0].track_ids.tolist():
         path = f"/players/{tid}/skeleton"
         assert rows.get((path, False)) == n, tid  # a pose, then a clear, in turn
@@ -181,7 +182,8 @@ def test_mcap_reads_back(frames, outputs):
                   for cid, c in summary.channels.items()}
         assert topics == {"/moving_points": ("foxglove.PointCloud", len(frames)),
                           "/tracks": ("foxglove.SceneUpdate", len(frames)),
-                          "/tf": ("foxglove.FrameTransform", len(SENSORS))}
+                          "/tf": ("foxglove.FrameTransform", len(SENSORS)),
+                          "/analytics/players": ("sportcap.PlayerMotion", len(frames))}  # tests/test_views.py reads it
         messages = list(reader.iter_messages())
     assert [m.log_time for _, c, m in messages if c.topic == "/tracks"] == [r.stamp_ns for r in frames]
     assert {m.log_time for _, c, m in messages if c.topic == "/tf"} == {frames[0].stamp_ns}

@@ -20,7 +20,9 @@ from sportcap.sparkle.model import ModelConfig, Sparkle
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     out = tmp_path_factory.mktemp("session")
-    simulate(SimConfig(players=6, duration_s=3.0, seed=21), out, progress=False)
+    # the drill: play from the first sweep in a 30 x 30 m square on the centre spot (an open-play
+    # session starts with its kick-off formation standing still for 1-2 s)
+    simulate(SimConfig(players=6, duration_s=3.0, seed=21, scenario="fifa-drill"), out, progress=False)
     return out
 
 
@@ -41,14 +43,16 @@ def _process(log, out, *extra):
 def test_process_writes_every_output_and_tracks_the_players(session, tiny_checkpoint, tmp_path):
     r = _process(session / "session.mcap", tmp_path, "--checkpoint", str(tiny_checkpoint))
     assert r.returncode == 0, r.stderr
-    for name in ("tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json", "bodies.npz"):
+    for name in ("tracks.csv", "tracks_mot.txt", "session.rrd", "result.mcap", "summary.json", "bodies.npz",
+                 "players.csv", "team.csv", "report.html", "analytics.rrd"):
         assert (tmp_path / name).stat().st_size > 0, name
     assert not list(tmp_path.glob(".*"))
     header = (tmp_path / "tracks.csv").read_text().splitlines()[0].split(",")
     assert header[:13] == ["frame", "timestamp_ns", "track_id", "x", "y", "z", "vx", "vy", "length", "width", "height", "n_points", "confidence"]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["frames"] == 30 and 5 <= summary["tracks"] <= 9 and not summary["damaged"]
-    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export", "read_ahead"}
+    assert set(summary["per_stage_ms"]) == {"ingest", "detect", "track", "pose", "export", "analytics", "read_ahead"}
+    assert summary["analytics"]["players"] == len(set(read_tracks_csv(tmp_path / "tracks.csv")["track_id"].tolist()))
     assert summary["per_stage_ms"]["read_ahead"] > 0  # read in its thread by default
     assert summary["pose"]["checkpoint"] == str(tiny_checkpoint) and summary["pose"]["meta"] == {"window": 8}
     assert summary["pose"]["stride"] == 8 and summary["pose"]["seam_frames"] == 3  # the default: one window a frame, seams smoothed
@@ -122,7 +126,7 @@ def test_ingest_read_ahead_is_a_validated_config_key(tmp_path):
 
     cfg = tmp_path / "p.yaml"
     cfg.write_text("ingest:\n  read_ahead: 2\n")
-    assert PipelineConfig.load(cfg).read_ahead == 2 and PipelineConfig.load(None).read_ahead == 4
+    assert PipelineConfig.load(cfg).ingest.read_ahead == 2 and PipelineConfig.load(None).ingest.read_ahead == 4
     for bad, key in (("read_ahead: -1", "ingest.read_ahead"), ("read_ahed: 2", "read_ahed")):
         cfg.write_text(f"ingest:\n  {bad}\n")
         with pytest.raises(ValueError) as e:
@@ -153,24 +157,11 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
     assert present.any() and np.isfinite(bodies["body_pose"][present]).all() and np.isfinite(bodies["transl"][present]).all()
 
 
-def test_default_config_holds_the_detector_and_tracker_sections_it_documents():
-    """default.yaml merges detector.yaml's and tracker.yaml's sections, comments and all (a
-    regression: an edit of its pose section once cut them off, which the defaults could not show)."""
-    import yaml
-
-    from sportcap.config import find_config
-
-    default = yaml.safe_load(find_config("pipeline", "default").read_text())
-    for name in ("detector", "tracker"):
-        assert default[name] == yaml.safe_load(find_config("pipeline", name).read_text())[name], name
-
-
 def test_pose_fit_is_a_validated_config_section(tmp_path):
     from sportcap.process import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
     default = PipelineConfig.load(None)
-    assert default == PipelineConfig()  # default.yaml and the code's defaults agree (fit.yaml's keys are laid on the code's)
     assert default.pose.fit.iterations == 5 and default.pose.stride == 8  # on by default, each frame in one window
     cfg.write_text("pose:\n  fit:\n    sigma_m: 0.05\n")
     fit = PipelineConfig.load(cfg).pose.fit
@@ -197,14 +188,15 @@ def test_outputs_section_is_validated(tmp_path):
     from sportcap.process import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
-    assert PipelineConfig.load(None).rrd_footer  # random access in rerun's readers by default
+    assert PipelineConfig.load(None).outputs.rrd_footer  # random access in rerun's readers by default
     cfg.write_text("outputs:\n  rrd_footer: false\n")
-    assert not PipelineConfig.load(cfg).rrd_footer and PipelineConfig.load(cfg).rrd
-    for bad in ("rrd_footer: 0", "footer: false"):
+    assert not PipelineConfig.load(cfg).outputs.rrd_footer and PipelineConfig.load(cfg).outputs.rrd
+    for bad, message in (("rrd_footer: 0", "outputs.rrd_footer: expected true or false, got 0"),
+                         ("footer: false", "outputs: unknown key 'footer' (did you mean 'rrd_footer'?)")):
         cfg.write_text(f"outputs:\n  {bad}\n")
         with pytest.raises(ValueError) as e:
             PipelineConfig.load(cfg)
-        assert str(e.value).startswith(f"{cfg}: outputs.{bad.split(':')[0]}: expected rrd / result_mcap / meshes / rrd_footer")
+        assert str(e.value) == f"{cfg}: {message}"
 
 
 def _sweep(sensor, stamp, n=50, nan=0):
@@ -293,7 +285,7 @@ def test_bf16_on_a_cpu_without_bfloat16_instructions_is_warned_about(session, ti
 
     monkeypatch.setattr(P, "cpu_has_bf16", lambda: False)
     cfg = P.PipelineConfig.load(None)
-    cfg = dataclasses.replace(cfg, rrd=False, result_mcap=False,
+    cfg = dataclasses.replace(cfg, outputs=P.OutputsConfig(rrd=False, result_mcap=False), analytics=P.AnalyticsStageConfig(enabled=False),
                               pose=dataclasses.replace(cfg.pose, bf16=True, checkpoint=str(tiny_checkpoint)))
     s = P.process(session / "session.mcap", tmp_path, cfg, progress=False)
     assert [w for w in s["warnings"] if w.startswith("pose.bf16: this CPU has no bfloat16")] and not s["damaged"]

@@ -221,16 +221,8 @@ def test_every_real_file_is_processed_with_no_sweep_lost(path, tmp_path):
     from sportcap.process import PipelineConfig, process
 
     src, frames, _ = _read(path)
-    cfg = PipelineConfig.load(None)
-    cfg = type(cfg)(
-        **{
-            **cfg.__dict__,
-            "pose": type(cfg.pose)(**{**cfg.pose.__dict__, "enabled": False}),
-            "rrd": False,
-            "result_mcap": False,
-            "read_ahead": 0,
-        }
-    )
+    cfg = PipelineConfig.from_overrides({"pose": {"enabled": False}, "outputs": {"rrd": False, "result_mcap": False},
+                                         "ingest": {"read_ahead": 0}})
     s = process(
         path, tmp_path / "out", cfg, calibration=_identity_calibration(tmp_path, src.sensors), progress=False
     )
@@ -335,15 +327,7 @@ def test_a_cut_capture_gives_its_sweeps_and_says_where_it_is_cut(tmp_path):
     ]
     with pytest.raises(InputError, match="truncated after 586 packets"):
         list(open_log(cut).read())  # without on_error the problem raises
-    cfg = PipelineConfig.load(None)
-    cfg = type(cfg)(
-        **{
-            **cfg.__dict__,
-            "pose": type(cfg.pose)(**{**cfg.pose.__dict__, "enabled": False}),
-            "rrd": False,
-            "result_mcap": False,
-        }
-    )
+    cfg = PipelineConfig.from_overrides({"pose": {"enabled": False}, "outputs": {"rrd": False, "result_mcap": False}})
     s = process(
         cut, tmp_path / "out", cfg, calibration=_identity_calibration(tmp_path, ["hdl32e"]), progress=False
     )
@@ -811,8 +795,8 @@ def test_the_period_is_set_by_ingest_period_ms(tmp_path):
             + "outputs:\n  rrd: false\n  result_mcap: false\n"
         )
         c = PipelineConfig.load(cfg)
-        assert c.period_ms == period
-        c = type(c)(**{**c.__dict__, "pose": type(c.pose)(**{**c.pose.__dict__, "enabled": False})})
+        assert c.ingest.period_ms == period
+        c = c.with_overrides(pose=False)
         s = process(bag, tmp_path / f"out{period}", c, progress=False)
         assert s["frames"] == frames and all(v["sweeps_used"] == 3 for v in s["sensors"].values())
     cfg.write_text("ingest:\n  period_ms: 0\n")

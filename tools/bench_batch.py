@@ -73,7 +73,7 @@ def cpu_split(log: Path, pose: bool) -> None:
     cpu = {}
     for ahead in (4, 0):
         p0, t0 = time.process_time(), time.thread_time()
-        process(log, Path(log).parent / f".cpu-split-{ahead}", dataclasses.replace(cfg, read_ahead=ahead), progress=False)
+        process(log, Path(log).parent / f".cpu-split-{ahead}", dataclasses.replace(cfg, ingest=dataclasses.replace(cfg.ingest, read_ahead=ahead)), progress=False)
         total, main = time.process_time() - p0, time.thread_time() - t0
         shutil.rmtree(Path(log).parent / f".cpu-split-{ahead}", ignore_errors=True)
         cpu[ahead] = (total, main)

@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from sportcap import evaluate
 from sportcap.calibrate import calibrate, write_calibration
 from sportcap.formats import lidar_mcap
-from sportcap.process import PipelineConfig, process
+from sportcap.process import OutputsConfig, PipelineConfig, process
 from sportcap.records import SensorPose
 from sportcap.sim.session import SimConfig, is_current, simulate
 from sportcap.venue import load_venue
@@ -57,7 +57,7 @@ def errors(est: dict[str, SensorPose], true: dict[str, SensorPose]) -> tuple[flo
 def mota(log: Path, gt: Path, out: Path, venue: str, calibration: Path | None) -> float:
     cfg = PipelineConfig.load()
     cfg = dataclasses.replace(
-        cfg, venue=venue, rrd=False, result_mcap=False, pose=dataclasses.replace(cfg.pose, enabled=False)
+        cfg, venue=venue, outputs=OutputsConfig(rrd=False, result_mcap=False), pose=dataclasses.replace(cfg.pose, enabled=False)
     )
     process(log, out, cfg, calibration=str(calibration) if calibration else None, progress=False)
     scores = evaluate.summary_json(evaluate.evaluate(evaluate.read(gt), evaluate.read(out / "tracks.csv")))

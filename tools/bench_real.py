@@ -188,10 +188,10 @@ def tracks(path: Path, calibration: Path, folder: Path) -> tuple[int, int, dict]
     """(frames, confirmed tracks, per-sensor counts) of process, tracking only."""
     import dataclasses
 
-    from sportcap.process import PipelineConfig, process
+    from sportcap.process import OutputsConfig, PipelineConfig, process
 
     cfg = PipelineConfig.load(None)
-    cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, enabled=False), rrd=False, result_mcap=False)
+    cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, enabled=False), outputs=OutputsConfig(rrd=False, result_mcap=False))
     s = process(path, folder / "out", cfg, calibration=str(calibration), progress=False)
     return s["frames"], s["tracks"], s["sensors"]
 

@@ -10,6 +10,7 @@ import json
 import os
 import time
 import zipfile
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,16 +188,18 @@ def compute(
     result_dir: str | os.PathLike,
     config: AnalyticsConfig | str | os.PathLike | None = None,
     roster: list[RosterEntry] | str | os.PathLike | None = None,
+    summary: dict | None = None,
 ) -> Analysis:
-    """Every table of the analytics for a result folder, nothing written (module docstring)."""
+    """Every table of the analytics for a result folder, nothing written (module docstring).
+    summary: the run's summary (venue, first_stamp_ns) when the folder has no summary.json yet."""
     folder = Path(result_dir)
     cfg = config if isinstance(config, AnalyticsConfig) else AnalyticsConfig.load(config)
     entries = roster if roster is None or isinstance(roster, list) else read_roster(roster)
     if not folder.is_dir():
         raise InputError(f"{folder}: no such result folder")
     df, warnings = read_tracks(folder / "tracks.csv")
-    summary = {}
-    if (folder / "summary.json").is_file():
+    summary = dict(summary or {})
+    if not summary and (folder / "summary.json").is_file():
         try:
             summary = json.loads((folder / "summary.json").read_text())
         except (OSError, ValueError) as e:
@@ -278,7 +281,6 @@ def compute(
     frame_no[frame] = df["frame"].to_numpy()  # tracks.csv's frame numbers, for joining the tables
     team = _team_table(shape, frame_no, stamps, t0)
     info = {
-        "result": str(folder),
         "venue": summary.get("venue") or "football",
         "log": summary.get("log"),
         "frames": len(stamps),
@@ -306,20 +308,32 @@ def run(
     result_dir: str | os.PathLike,
     config: AnalyticsConfig | str | os.PathLike | None = None,
     roster: list[RosterEntry] | str | os.PathLike | None = None,
+    summary: dict | None = None,
+    into: Callable[[str], Path] | None = None,
 ) -> dict:
     """Compute the analytics of a result folder and write players.csv, team.csv and report.html
-    into it (all or none); returns a summary: outputs, players, teams, warnings, seconds."""
+    (all or none); returns a summary: outputs, players, teams, warnings, seconds.
+
+    into: where each output goes (`ResultSet.path`, inside a run that commits them with the rest),
+    else into the folder, each under a temporary name until all are written. summary: as compute's.
+    """
     from sportcap.analytics.report import write_report
 
     t_start = time.perf_counter()
-    a = compute(result_dir, config, roster)
+    a = compute(result_dir, config, roster, summary)
     folder = Path(result_dir)
+
+    def write(paths: dict[str, Path]) -> None:
+        a.players.round(4).to_csv(paths["players.csv"], index=False)
+        a.team.round(4).to_csv(paths["team.csv"], index=False)
+        write_report(a, paths["report.html"])
+
     try:
-        with ExitStack() as stack:  # every file under a temporary name until all are written
-            tmp = {name: stack.enter_context(atomic_path(folder / name)) for name in OUTPUTS}
-            a.players.round(4).to_csv(tmp["players.csv"], index=False)
-            a.team.round(4).to_csv(tmp["team.csv"], index=False)
-            write_report(a, tmp["report.html"])
+        if into is not None:
+            write({name: into(name) for name in OUTPUTS})
+        else:
+            with ExitStack() as stack:  # every file under a temporary name until all are written
+                write({name: stack.enter_context(atomic_path(folder / name)) for name in OUTPUTS})
     except OSError as e:
         raise OutputError(f"{folder}: cannot write the analytics ({e.strerror or e})") from None
     counts = a.players["team"].value_counts()

@@ -218,7 +218,6 @@ def write_report(a, path: str | Path) -> None:
     p = shown_players(a.players, min_time, most)
     info = a.info
     facts = [
-        ("result", info["result"]),
         ("log", info.get("log") or ""),
         ("venue", info["venue"]),
         ("frames", info["frames"]),

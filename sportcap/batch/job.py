@@ -45,6 +45,10 @@ class Job:
     config: object
     calibration: str | None = None
     threads: int = 1
+    # the log decoded in a thread beside the pipeline (ingest.read_ahead): off when the workers
+    # already fill the cores, where that thread only competes with them. The outputs are the same
+    # either way, so it is not part of the key.
+    read_ahead: bool = True
 
     @property
     def final(self) -> Path:
@@ -151,7 +155,10 @@ def run_job(job: Job) -> dict:
 def _process(job: Job, staging: Path) -> dict:
     from sportcap.process import process
 
-    return process(job.log, staging, job.config, calibration=job.calibration, progress=False)
+    cfg = job.config
+    if not job.read_ahead:
+        cfg = dataclasses.replace(cfg, ingest=dataclasses.replace(cfg.ingest, read_ahead=0))
+    return process(job.log, staging, cfg, calibration=job.calibration, progress=False)
 
 
 def _from_summary(s: dict) -> dict:

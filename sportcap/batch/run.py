@@ -44,14 +44,8 @@ def pipeline_config(entry: Entry, options: BatchOptions):
     batch's, else the config's), the batch's --no-pose and --checkpoint."""
     from sportcap.process import PipelineConfig
 
-    cfg = PipelineConfig.load(entry.config or options.config)
-    venue = entry.venue or options.venue
-    if venue:
-        cfg = dataclasses.replace(cfg, venue=venue)
-    if not options.pose or options.checkpoint:
-        cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, enabled=options.pose,
-                                                                checkpoint=options.checkpoint or cfg.pose.checkpoint))
-    return cfg
+    return PipelineConfig.load(entry.config or options.config).with_overrides(
+        entry.venue or options.venue, None if options.pose else False, options.checkpoint)
 
 
 def run_batch(manifest: str | os.PathLike, options: BatchOptions) -> dict:
@@ -72,7 +66,8 @@ def run_batch(manifest: str | os.PathLike, options: BatchOptions) -> dict:
     on_cluster = options.engine == "ray" and options.address
     threads = options.threads or (1 if on_cluster else max(1, engines.available_cores() // options.jobs))
     out = Path(options.out).resolve()
-    jobs = [Job(e.name, str(e.log), str(out), configs[e.name], str(e.calibration) if e.calibration else None, threads)
+    ahead = on_cluster or options.jobs * threads < engines.available_cores()
+    jobs = [Job(e.name, str(e.log), str(out), configs[e.name], str(e.calibration) if e.calibration else None, threads, ahead)
             for e in entries]
     with _lock(out):
         for d in staging_dirs(out):  # left by a killed run; no one else writes here while we hold the lock

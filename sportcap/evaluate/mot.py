@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sportcap.errors import InputError
 from sportcap.evaluate import hota as hota_mod
 from sportcap.evaluate.tracks_io import TrackSet, align
 
@@ -112,10 +113,10 @@ def evaluate(gt: TrackSet, pred: TrackSet, gate_m: float = 1.0, hota_scale_m: fl
     "alphas", and "per_frame" (the events of `clear` with the scored timestamps_ns).
     """
     if gt.kind != pred.kind:
-        raise ValueError(f"ground truth holds {gt.kind} but the prediction holds {pred.kind}")
+        raise InputError(f"ground truth holds {gt.kind} but the prediction holds {pred.kind}")
     gt_frames, pred_frames = align(gt, pred, tolerance_ns)
     if gt_frames.size == 0:
-        raise ValueError("no prediction frame lies within the time tolerance of a ground-truth frame")
+        raise InputError("no prediction frame lies within the time tolerance of a ground-truth frame")
     width = 3 if gt.kind == "points" else 4
     no_ids, no_pos = np.zeros(0, np.int64), np.zeros((0, width))
     gt_ids = [gt.frame_ids[i] for i in gt_frames]

@@ -48,6 +48,7 @@ over a close player's head).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -57,10 +58,11 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from sportcap.atomic import atomic_path, check_shapes, read_npz
+from sportcap.atomic import atomic_path, check_not_inputs, check_shapes, read_npz
 from sportcap.body.lbs import batch_rodrigues, heading_error_deg, rotation_angle_deg
 from sportcap.body.model import load_body_model
-from sportcap.errors import InputError
+from sportcap.errors import InputError, OutputError
+from sportcap.evaluate.combine import sequences_asked
 from sportcap.export.bodies import BodiesFormatError, read_bodies
 from sportcap.export.tables import read_tracks_csv
 
@@ -221,6 +223,15 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
                   points: np.ndarray | None = None) -> dict:
     """Scores of bodies.npz arrays `pred` against gt.npz arrays `gt` (see the module docstring);
     points: K x T detector points per track and frame (track_point_counts), for `by_points`."""
+    return summarise(player_frames(gt, pred, sensors, gate_m, body_model, points))
+
+
+def player_frames(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0, body_model=None,
+                  points: np.ndarray | None = None) -> dict:
+    """evaluate_pose's matched player-frames, before they are summarised: (n,) arrays "errors"
+    (per metric), "dist" (to the nearest sensor), "views" (clear sensor views), "points" (the
+    track's points in the frame, None without `points`), "on" (on its player); and the counts
+    players, tracks, matched_tracks, gt_frames, sensors, and the matches."""
     body = body_model or load_body_model()
     i, w, inside = interpolation(gt["timestamps_ns"].astype(np.int64), pred["timestamps_ns"].astype(np.int64))
     with torch.no_grad():
@@ -241,26 +252,51 @@ def evaluate_pose(gt: dict, pred: dict, sensors: np.ndarray, gate_m: float = 1.0
         cv = clear_views(np.moveaxis(gt_pelvis[:, f], 0, 1), sensors)  # len(f) x P
         sel = np.isin(t, f)
         views[sel] = cv[np.searchsorted(f, t[sel]), p[sel]]
-    gt_frames = int(np.isfinite(gt_pelvis).all(-1).sum())
-    on = on_player(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, k, p, t, gate_m)
+    return {
+        "errors": errors, "dist": dist, "views": views, "points": None if points is None else points[k, t],
+        "on": on_player(pred["joints"][:, :, 0].astype(np.float64), gt_pelvis, k, p, t, gate_m),
+        "players": int(gt["transl"].shape[0]), "tracks": len(pred["track_ids"]), "matched_tracks": len(match),
+        "gt_frames": int(np.isfinite(gt_pelvis).all(-1).sum()), "sensors": len(sensors),
+        "matches": {int(pred["track_ids"][a]): int(gt["player_ids"][b]) if "player_ids" in gt else b + 1 for a, b in match.items()},
+    }
+
+
+def combine_player_frames(sequences: list[dict]) -> dict:
+    """Several sequences' player_frames as one: the player-frames pooled (so each sequence weighs
+    by its player-frames), the counts summed; points -1 (in no bin) where a sequence has none;
+    matches None (they are per sequence)."""
+    cat = lambda key: np.concatenate([s[key] for s in sequences])
+    has_points = any(s["points"] is not None for s in sequences)
+    return {
+        "errors": {m: np.concatenate([s["errors"][m] for s in sequences]) for m in METRICS},
+        "dist": cat("dist"), "views": cat("views"), "on": cat("on"),
+        "points": np.concatenate([s["points"] if s["points"] is not None else np.full(len(s["dist"]), -1) for s in sequences])
+        if has_points else None,
+        **{key: sum(s[key] for s in sequences) for key in ("players", "tracks", "matched_tracks", "gt_frames")},
+        "sensors": max(s["sensors"] for s in sequences), "matches": None,
+    }
+
+
+def summarise(f: dict) -> dict:
+    """The scores (evaluate_pose's dict) of player_frames' arrays, of one sequence or combined."""
+    errors, dist, n = f["errors"], f["dist"], len(f["dist"])
     bins = {}
-    for lo, hi in zip(DISTANCE_BINS_M[:-1], DISTANCE_BINS_M[1:]):
+    for lo, hi in itertools.pairwise(DISTANCE_BINS_M):
         bins[f"{lo:g}-{hi:g} m" if np.isfinite(hi) else f">{lo:g} m"] = _summary(errors, (dist >= lo) & (dist < hi))
     by_points = {}
-    if points is not None:
-        n = points[k, t]
-        for lo, hi in zip(POINT_BINS[:-1], POINT_BINS[1:]):
-            by_points[f"{lo:g}-{hi:g} points" if np.isfinite(hi) else f">={lo:g} points"] = _summary(errors, (n >= lo) & (n < hi))
+    if f["points"] is not None:
+        for lo, hi in itertools.pairwise(POINT_BINS):
+            sel = (f["points"] >= lo) & (f["points"] < hi)
+            by_points[f"{lo:g}-{hi:g} points" if np.isfinite(hi) else f">={lo:g} points"] = _summary(errors, sel)
     return {
-        "players": int(gt["transl"].shape[0]), "tracks": int(len(pred["track_ids"])), "matched_tracks": len(match),
-        "matches": {int(pred["track_ids"][a]): int(gt["player_ids"][b]) if "player_ids" in gt else b + 1 for a, b in match.items()},
-        "player_frames": int(len(k)), "coverage": round(len(k) / gt_frames, 4) if gt_frames else None,
-        "all": _summary(errors, np.ones(len(k), bool)),
+        "players": f["players"], "tracks": f["tracks"], "matched_tracks": f["matched_tracks"], "matches": f["matches"],
+        "player_frames": n, "coverage": round(n / f["gt_frames"], 4) if f["gt_frames"] else None,
+        "all": _summary(errors, np.ones(n, bool)),
         f"within_{HEADLINE_M:g}m": _summary(errors, dist < HEADLINE_M),
         "by_distance": bins,
-        "by_clear_views": {str(v): _summary(errors, views == v) for v in range(len(sensors) + 1)},
+        "by_clear_views": {str(v): _summary(errors, f["views"] == v) for v in range(f["sensors"] + 1)},
         "by_points": by_points,
-        "by_identity": {"on its player": _summary(errors, on), "off its player": _summary(errors, ~on)},
+        "by_identity": {"on its player": _summary(errors, f["on"]), "off its player": _summary(errors, ~f["on"])},
         "occlusion": f"sensors with a clear view: no other player's pelvis within {OCCLUDER_RADIUS_M} m of the "
                      "ground-plane sight line from the sensor to the player, between them",
     }
@@ -350,32 +386,50 @@ def format_table(s: dict) -> str:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sportcap eval-pose", description="Score captured bodies (bodies.npz) against "
                                 "WorldPose-style ground truth: J Err(L/G), V Err(L/G), Ang Err, by distance and occlusion.")
-    p.add_argument("--gt", required=True, help="ground truth gt.npz (sensor positions from scene.json or session.mcap beside it)")
-    p.add_argument("--pred", required=True, help="result folder of `sportcap process` (or its bodies.npz)")
+    p.add_argument("--gt", help="ground truth gt.npz (sensor positions from scene.json or session.mcap beside it)")
+    p.add_argument("--pred", help="result folder of `sportcap process` (or its bodies.npz)")
+    p.add_argument("--manifest", help="instead of --gt and --pred: every sequence of a batch manifest (its entries' gt) "
+                   "against RESULTS/<name>/, each scored and all combined by player-frames")
+    p.add_argument("--results", help="with --manifest: the `sportcap batch` output folder")
     p.add_argument("--json", action="store_true", help="print the scores as one JSON object")
-    p.add_argument("--out", metavar="REPORT.md", help="also write a markdown report")
+    p.add_argument("--out", metavar="REPORT.md", help="also write a markdown report; with --manifest, the folder for "
+                   "pose_metrics.json, pose_metrics.csv and pose_report.md (default RESULTS/benchmark)")
     p.add_argument("--gate", type=float, default=1.0, metavar="M", help="largest mean pelvis distance of a track-player match (default 1.0)")
     return p
 
 
+def score_files(gt_path: str | Path, pred: str | Path, gate_m: float) -> dict:
+    """player_frames of a result folder (or its bodies.npz, with the tracks.csv beside it) against
+    gt.npz; PoseEvalError / BodiesFormatError name the file that cannot be used."""
+    pred_path = Path(pred) / "bodies.npz" if Path(pred).is_dir() else Path(pred)
+    if not Path(gt_path).is_file():
+        raise PoseEvalError(f"{gt_path}: no such file")
+    if not pred_path.is_file():
+        raise PoseEvalError(f"{pred_path}: no such file (process with pose on writes bodies.npz)")
+    gt, bodies = read_ground_truth(gt_path), read_bodies(pred_path)
+    if gt["betas"].shape[1] != bodies["betas"].shape[1]:
+        raise PoseEvalError(f"{pred_path}: {bodies['betas'].shape[1]} shape coefficients, the ground truth {gt_path} has {gt['betas'].shape[1]}")
+    table = pred_path.parent / "tracks.csv"
+    points = track_point_counts(table, bodies) if table.is_file() else None
+    frames = player_frames(gt, bodies, sensor_positions(gt_path), gate_m, points=points)
+    if not len(frames["dist"]):
+        raise PoseEvalError(f"{pred_path}: no frame matches the ground truth {gt_path} in time and place")
+    return frames
+
+
 def main_eval_pose(argv: list[str] | None = None) -> int:
     """Run `sportcap eval-pose` with argv (without the program name); returns the exit status."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if sequences_asked(parser, args):
+        from sportcap.evaluate.benchmark import main_pose_manifest
+
+        return main_pose_manifest(args)
     pred_path = Path(args.pred) / "bodies.npz" if Path(args.pred).is_dir() else Path(args.pred)
     try:
-        if not Path(args.gt).is_file():
-            raise PoseEvalError(f"{args.gt}: no such file")
-        if not pred_path.is_file():
-            raise PoseEvalError(f"{pred_path}: no such file (process with pose on writes bodies.npz)")
-        gt, pred = read_ground_truth(args.gt), read_bodies(pred_path)
-        if gt["betas"].shape[1] != pred["betas"].shape[1]:
-            raise PoseEvalError(f"{pred_path}: {pred['betas'].shape[1]} shape coefficients, the ground truth {args.gt} has {gt['betas'].shape[1]}")
-        table = pred_path.parent / "tracks.csv"
-        points = track_point_counts(table, pred) if table.is_file() else None
-        scores = evaluate_pose(gt, pred, sensor_positions(args.gt), args.gate, points=points)
-        if not scores["player_frames"]:
-            raise PoseEvalError(f"{pred_path}: no frame matches the ground truth {args.gt} in time and place")
-    except (PoseEvalError, BodiesFormatError) as e:
+        check_not_inputs([args.out] if args.out else [], [args.gt, pred_path, Path(pred_path).with_name("tracks.csv")])
+        scores = summarise(score_files(args.gt, args.pred, args.gate))
+    except (PoseEvalError, BodiesFormatError, OutputError) as e:
         print(f"sportcap eval-pose: {e}", file=sys.stderr)
         return 1
     text = format_table(scores)

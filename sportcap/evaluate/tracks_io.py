@@ -49,8 +49,9 @@ def read(path: str | os.PathLike, kind: str | None = None, fps: float = 10.0,
          body_model: str | os.PathLike | None = None) -> TrackSet:
     """Read a track file, choosing the reader by extension and content.
 
-    `.npz`: WorldPose-style ground truth (always "points"). A text file whose first line is not
-    all numbers: `tracks.csv` with a header (always "points"). Otherwise MOTChallenge text, where
+    The kind comes from the content (`file_kind`), not the name. A zip of arrays: WorldPose-style
+    ground truth (always "points"). A text file whose first line is not all numbers: `tracks.csv`
+    with a header (always "points"). Otherwise MOTChallenge text, where
     `kind` picks the x, y, z columns ("points") or the box ("boxes"); None means "points" if any
     row has x, y, z other than the -1 placeholders. `fps` gives MOTChallenge frames their
     timestamps, (frame - 1) * 1e9 / fps, since that format carries none. `body_model`: the model
@@ -60,9 +61,7 @@ def read(path: str | os.PathLike, kind: str | None = None, fps: float = 10.0,
     path = Path(path)
     if kind is not None and kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, not {kind!r}")
-    if not path.is_file():
-        raise TrackFormatError(f"{path}: no such file")
-    if path.suffix.lower() == ".npz":
+    if file_kind(path) == "npz":
         ts = _read_npz(path, body_model)
     else:
         try:
@@ -77,6 +76,36 @@ def read(path: str | os.PathLike, kind: str | None = None, fps: float = 10.0,
     if kind is not None and ts.kind != kind:
         raise TrackFormatError(f"{path}: holds {ts.kind}, not {kind}")
     return ts
+
+
+def file_kind(path: str | os.PathLike) -> str:
+    """What a track file holds, by its content whatever its name: "npz" (WorldPose-style ground
+    truth, or sportcap's bodies.npz: a zip of arrays; also a file named .npz, so that a broken one
+    is reported as such), "tracks.csv" (a header line) or "mot" (MOTChallenge rows).
+    TrackFormatError for a file that is missing or unreadable."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+    except FileNotFoundError:
+        raise TrackFormatError(f"{path}: no such file") from None
+    except OSError as e:
+        raise TrackFormatError(f"{path}: cannot be read ({e.strerror or e})") from None
+    if head.startswith((b"PK\x03\x04", b"PK\x05\x06")) or path.suffix.lower() == ".npz":  # a broken .npz says so
+        return "npz"
+    first = next((ln for ln in head.decode("utf-8", "replace").splitlines() if ln.strip()), "")
+    return "mot" if not first or all(_is_float(f) for f in first.split(",")) else "tracks.csv"
+
+
+def check_roles(gt: str | os.PathLike, pred: str | os.PathLike) -> None:
+    """Refuse a prediction that is ground truth by content (a .npz of people's bodies, which no
+    tracker writes), saying so when the two look swapped."""
+    if file_kind(pred) != "npz":
+        return
+    other = file_kind(gt)
+    swapped = f"; {gt} holds predicted tracks ({other}): are --gt and --pred swapped?" if other != "npz" else ""
+    raise TrackFormatError(f"{pred}: holds ground truth (a .npz of bodies), not predicted tracks (MOTChallenge text or "
+                           f"tracks.csv){swapped}")
 
 
 def _read_mot(path: Path, lines: list[str], kind: str | None, fps: float) -> TrackSet:

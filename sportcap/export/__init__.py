@@ -10,7 +10,9 @@ memory flat however long the session:
 
 Every writer is a context manager that writes under a hidden temporary name in the target's folder
 and renames it onto the target only on a clean `close()`; an exception inside `with` removes it, so
-a file at the target path is always complete. `RerunWriter` and `FoxgloveWriter` are imported on
+a file at the target path is always complete. A write error while finishing (disk full) is an
+OutputError naming the target and the OS error; `sinks` makes the viewer libraries' writers
+report theirs so too. `sportcap.atomic.ResultSet` commits a folder of them as a whole. `RerunWriter` and `FoxgloveWriter` are imported on
 first use (rerun alone takes half a second to import).
 """
 
@@ -22,6 +24,7 @@ import secrets
 import numpy as np
 
 from sportcap.body.skeleton import NUM_JOINTS, PARENTS
+from sportcap.errors import OutputError
 
 # (23, 2) SMPL parent-child joint pairs: the bones drawn by both viewers.
 SKELETON_PAIRS = np.array([(p, c) for c, p in enumerate(PARENTS.tolist()) if p >= 0], dtype=np.int32)
@@ -88,6 +91,9 @@ class AtomicFileWriter:
             finally:
                 os.close(fd)
             os.replace(self._tmp, self.path)
+        except OSError as e:  # disk full, ...: one line naming the file, the OS error's own words
+            self.abort()
+            raise OutputError(f"{self.path}: {e.strerror or e}") from None
         except BaseException:
             self.abort()
             raise

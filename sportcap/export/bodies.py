@@ -109,7 +109,10 @@ class BodiesWriter(AtomicFileWriter):
     def _discard(self) -> None:
         for f in (self._spool, self._stamps):
             if f is not None:
-                f.close()
+                try:
+                    f.close()
+                except OSError:  # the buffer's last write, on the way out of a failure (disk full)
+                    pass
         self._remove_scratch()
 
     def _remove_scratch(self) -> None:

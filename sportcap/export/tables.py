@@ -3,13 +3,16 @@
 `tracks.csv` (what `sportcap.evaluate` reads back): a header, then one row per confirmed track per
 frame, `frame,timestamp_ns,track_id,x,y,z,vx,vy,length,width,height,n_points,confidence`, frames
 0-based, metres and m/s to 4 decimals. MOTChallenge-3D: `frame,id,-1,-1,-1,-1,conf,x,y,z`,
-frames 1-based, no header (the four -1 are the unused 2D box).
+frames 1-based, no header (the four -1 are the unused 2D box). `FrameResult.frame` is the log's
+time slot (sportcap.process numbers frames so), so frames lost to damage leave a gap in both
+files: MOT text, which has no times, keeps each frame at its time.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from sportcap.errors import InputError
 from sportcap.export import AtomicFileWriter
 from sportcap.records import FrameResult
 
@@ -38,7 +41,10 @@ class _TextWriter(AtomicFileWriter):
         self._file.close()
 
     def _discard(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError:  # the buffer's last write, on the way out of a failure (disk full)
+            pass
 
 
 class TracksCsvWriter(_TextWriter):
@@ -91,7 +97,7 @@ def _read_columns(path, names: tuple[str, ...] | None) -> dict[str, np.ndarray]:
         lines = [ln.rstrip("\n") for ln in f if ln.strip()]
     if names is None:
         if not lines:
-            raise ValueError(f"{path}: empty, not even a header")
+            raise InputError(f"{path}: empty, not even a header")
         names, lines = tuple(lines[0].split(",")), lines[1:]
     cells = np.array([ln.split(",") for ln in lines], dtype=str).reshape(len(lines), len(names))
     # int64 straight from the text: epoch nanoseconds do not survive a float64.

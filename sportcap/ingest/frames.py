@@ -108,11 +108,11 @@ def place(source: LogSource, calibration: str | os.PathLike | None = None) -> di
         poses.update(read_calibration(calibration))
     missing = [s for s in source.sensors if s not in poses]
     if missing or not poses:
-        names = ", ".join(missing) or "its sensors"
+        names = f"sensor {', '.join(missing)}" if missing else "any sensor"
         where = f"neither in the file nor in {calibration}" if calibration else "none in the file's tf or metadata"
         example = missing[0] if missing else "NAME"
         raise InputError(
-            f"{source.path}: no pose for sensor {names}: {where}; pass --calibration with "
+            f"{source.path}: no pose for {names}: {where}; pass --calibration with "
             f"sensors: {{{example}: {{translation: [x, y, z], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}}}}"
         )
     return poses

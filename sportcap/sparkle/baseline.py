@@ -14,6 +14,7 @@ from torch import nn
 
 from sportcap.body.lbs import blend_shapes, posed_joints
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS, PARENTS
+from sportcap.errors import ConfigError
 from sportcap.sparkle.model import GROUND_PLANE, centre_frames, mlp, rotation_6d
 
 
@@ -30,7 +31,7 @@ class BaselineConfig:
         names = set(BaselineConfig.__dataclass_fields__)
         bad = sorted(set(d) - names)
         if bad:
-            raise ValueError(f"model: unknown key {bad[0]!r} (known: {', '.join(sorted(names))})")
+            raise ConfigError(f"model: unknown key {bad[0]!r} (known: {', '.join(sorted(names))})")
         return BaselineConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 

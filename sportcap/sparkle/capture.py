@@ -37,6 +37,7 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, nearest_rotation
 from sportcap.body.model import load_body_model
 from sportcap.body.skeleton import NUM_BETAS, NUM_JOINTS
+from sportcap.errors import ConfigError
 from sportcap.records import Bodies, FrameResult
 from sportcap.sparkle import fit as point_fit
 from sportcap.sparkle import temporal
@@ -66,11 +67,11 @@ class CaptureConfig:
 
     def __post_init__(self):
         if self.window < 1:
-            raise ValueError(f"capture: window must be at least 1, got {self.window}")
+            raise ConfigError(f"capture: window must be at least 1, got {self.window}")
         if not 0 <= self.stride <= self.window:
-            raise ValueError(f"capture: stride must be in [0, window = {self.window}], got {self.stride}")
+            raise ConfigError(f"capture: stride must be in [0, window = {self.window}], got {self.stride}")
         if self.max_points < 1 or self.accel_weight < 0:
-            raise ValueError("capture: max_points must be positive and accel_weight not negative")
+            raise ConfigError("capture: max_points must be positive and accel_weight not negative")
 
     @property
     def step(self) -> int:
@@ -127,7 +128,7 @@ class Capture:
     @property
     def pelvis_dirs(self) -> np.ndarray:
         """3 x 10: the rest pelvis's change per unit of each beta, for bodies.npz's transl."""
-        return self.model.pelvis_dirs.double().numpy()[:, :NUM_BETAS]
+        return self.model.pelvis_dirs.double().cpu().numpy()[:, :NUM_BETAS]
 
     @property
     def _lead(self) -> int:
@@ -189,8 +190,9 @@ class Capture:
         pts, mask = _pack(ids, window, cfg.max_points)
         smooth = functools.partial(temporal.smooth, accel_weight=cfg.accel_weight) if cfg.temporal else None
         pts = torch.from_numpy(pts)
-        est = estimate(self.model, pts[..., :3], torch.from_numpy(mask), smooth=smooth,
-                       sensor_xy=pts[..., 3:5] if pts.shape[-1] >= 5 else None, mirror=cfg.mirror, bf16=cfg.bf16)
+        on = self.model.pelvis_dirs.device  # the network's device (the fit below runs on the CPU)
+        est = estimate(self.model, pts[..., :3].to(on), torch.from_numpy(mask).to(on), smooth=smooth,
+                       sensor_xy=pts[..., 3:5].to(on) if pts.shape[-1] >= 5 else None, mirror=cfg.mirror, bf16=cfg.bf16)
         self.forward_calls += 1
         for k, t in enumerate(ids):  # one shape per track: the running mean of its windows' betas
             total, n = self._betas.get(t, (np.zeros(NUM_BETAS), 0))

@@ -8,13 +8,14 @@ trained on other anchors would silently predict those.
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
-from sportcap.atomic import atomic_path
+from sportcap.atomic import atomic_path, library_reason
 from sportcap.body.model import load_body_model
 from sportcap.errors import InputError
 from sportcap.sparkle.model import ModelConfig, Sparkle
@@ -46,13 +47,41 @@ def read(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
     except FileNotFoundError:
         raise CheckpointError(f"{path}: no such checkpoint") from None
     except Exception as e:  # torch raises many types for corrupt or unsafe files
-        raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__}: {str(e).splitlines()[0][:200]})") from None
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(e).__name__}: {library_reason(e)})") from None
     found = obj.get("format") if isinstance(obj, dict) else type(obj).__name__
     if found != FORMAT:
         if str(found).startswith("sportcap-sparkle-"):
             raise CheckpointError(f"{path}: made by another sportcap version (format {found}, this one reads {FORMAT}): retrain it")
         raise CheckpointError(f"{path}: not a sportcap Sparkle checkpoint (format {found!r})")
+    _check_contents(obj, path)
     return obj
+
+
+MAX_WINDOW = 256  # frames in a pose window (the paper's is 32): more is a damaged or hostile meta
+_MAX_SIZE = 8192  # any width, layer or head count in a model config (the paper's widest is 1024)
+
+
+def _check_contents(obj: dict, path) -> None:
+    """Refuse, before anything is built from it, a checkpoint whose meta or config asks for
+    absurd sizes (a window of 100,000 frames would allocate 74.5 GiB) or whose weights are not all
+    finite: one CheckpointError naming the file and the key."""
+    meta, config, state = obj.get("meta"), obj.get("config"), obj.get("state_dict")
+    if not isinstance(meta, dict) or not isinstance(config, dict) or not isinstance(state, dict):
+        raise CheckpointError(f"{path}: not a sportcap Sparkle checkpoint (meta, config and state_dict must be mappings)")
+    window = meta.get("window")
+    if "window" in meta and not (isinstance(window, int) and not isinstance(window, bool) and 1 <= window <= MAX_WINDOW):
+        raise CheckpointError(f"{path}: meta.window: expected a whole number of frames in [1, {MAX_WINDOW}], got {window!r}")
+    for key, value in config.items():
+        for v in value if isinstance(value, (list, tuple)) else [value]:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                continue
+            if not math.isfinite(v) or (isinstance(v, int) and not 0 <= v <= _MAX_SIZE):
+                raise CheckpointError(f"{path}: config.{key}: {value!r} is not a size a model can have (at most {_MAX_SIZE})")
+    for name, t in state.items():
+        if not isinstance(t, torch.Tensor):
+            raise CheckpointError(f"{path}: state_dict.{name}: not a tensor")
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            raise CheckpointError(f"{path}: state_dict.{name}: holds NaN or infinite weights (a training run that diverged?)")
 
 
 def load(path: str | os.PathLike = DEFAULT_CHECKPOINT, device: str | torch.device = "cpu", body_data=None) -> tuple[torch.nn.Module, dict]:

@@ -25,7 +25,7 @@ from sportcap.atomic import NPZ_ERRORS, atomic_path, read_npz
 from sportcap.body.asset import DEFAULT_ASSET
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle
 from sportcap.config import find_config
-from sportcap.errors import InputError
+from sportcap.errors import ConfigError, InputError
 from sportcap.motion.library import DEFAULT_LIBRARY
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
@@ -191,14 +191,14 @@ def sample_config(d: dict, split: str, seed: int, kind: str = "random") -> Sampl
     names = set(SampleConfig.__dataclass_fields__) - {"split", "seed", "rigs", "rig_near_m"}
     bad = sorted(set(d) - names - set(CACHE_KEYS) - set(RIG_KEYS))
     if bad:
-        raise ValueError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(CACHE_KEYS) | set(RIG_KEYS)))})")
+        raise ConfigError(f"data: unknown key {bad[0]!r} (known: {', '.join(sorted(names | set(CACHE_KEYS) | set(RIG_KEYS)))})")
     if kind not in KINDS:
-        raise ValueError(f"window kind {kind!r} is not one of {tuple(KINDS)}")
+        raise ConfigError(f"window kind {kind!r} is not one of {tuple(KINDS)}")
     kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
     rigs = tuple((r["sensors"], r["venue"]) for r in d.get("rigs") or ()) if kind != "random" else ()
     if kind != "random" and not rigs:
-        raise ValueError(f"data: {kind} windows asked for but no rigs given")
+        raise ConfigError(f"data: {kind} windows asked for but no rigs given")
     near = float(d.get("near_m", 0.0)) if kind == "near" else 0.0
     if kind == "near" and near <= 0:
-        raise ValueError("data: near windows asked for but near_m is not set")
+        raise ConfigError("data: near windows asked for but near_m is not set")
     return replace(SampleConfig(**kw), split=split, seed=seed, rigs=rigs, rig_near_m=near)

@@ -159,8 +159,8 @@ def estimate(model: torch.nn.Module, points: torch.Tensor, mask: torch.Tensor, r
     else:
         out = model(pts, m)
         R = out["rotations"]
-        anchors = torch.full((len(pts), T, NUM_ANCHORS, 3), float("nan"), dtype=pts.dtype)
-        confidence = torch.full((len(pts), T, NUM_JOINTS), float("nan"), dtype=pts.dtype)
+        anchors = torch.full((len(pts), T, NUM_ANCHORS, 3), float("nan"), dtype=pts.dtype, device=pts.device)
+        confidence = torch.full((len(pts), T, NUM_JOINTS), float("nan"), dtype=pts.dtype, device=pts.device)
     joints, betas = out["joints"], out["betas"]
     if mirror:
         j_self = joints[:B]

@@ -36,39 +36,40 @@ import torch
 
 from sportcap.body.lbs import batch_rigid_transform, batch_rodrigues, right_jacobian, shape, skew
 from sportcap.body.skeleton import NUM_JOINTS
+from sportcap.config import check_bounds, setting
 from sportcap.sparkle.points import farthest_point_sample, gather_points
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    """iterations: Gauss-Newton iterations (0: no fit);
-    refresh: iterations between searches for every point's vertex (the first iteration searches,
-    the others in between keep each point's vertex); basis: temporal basis functions of each
-    correction over the window (polynomials of degree below it; the window's length or more: one
-    correction per frame); sigma_m: Geman-McClure scale; prior_rad / prior_m: the deviation from
-    the network's rotation / pelvis that costs as much as two points at sigma_m; accel_weight:
-    weight of the window's squared second differences of the corrections, relative to the prior;
-    vertices: body vertices fitted (farthest point sampled on the template); points: points per
-    person and frame fitted (farthest point sampled beyond: the cost grows with the batch's
-    largest count, and a near player's 200 points say little more about his pose than 64 spread
-    over him). The defaults are those chosen on the seed-201 session (docs/body_fit.md)."""
+    """The fit's settings (the `pose.fit` section of a pipeline config). The defaults are those
+    chosen on the seed-201 session (docs/body_fit.md)."""
 
-    iterations: int = 5
-    refresh: int = 1
-    basis: int = 5
-    sigma_m: float = 0.08
-    tangent_weight: float = 0.1
-    prior_rad: float = 0.5
-    prior_m: float = 0.1
-    accel_weight: float = 4.0
-    vertices: int = 512
-    points: int = 64
+    # Gauss-Newton iterations per window (0: no fit), and iterations between searches for each
+    # point's vertex (the first iteration searches, the others in between keep each point's vertex).
+    iterations: int = setting(5, 0, 1000)
+    refresh: int = setting(1, 1, 1000)
+    # Temporal basis functions of each correction over the window: polynomials of degree below
+    # this (the window's length or more: one correction per frame, a solve six times the size).
+    basis: int = setting(5, 1, 1000)
+    # Geman-McClure scale: a point this far from the body counts half, a far one at most 1.
+    sigma_m: float = setting(0.08, 1e-4, 1.0)
+    # Weight of the point-to-point distance beside the point-to-plane one.
+    tangent_weight: float = setting(0.1, 0.0, 1e3)
+    # Deviation from the network's rotation (radians) / pelvis (metres) that costs as much as two
+    # points at sigma_m.
+    prior_rad: float = setting(0.5, 1e-4, 10.0)
+    prior_m: float = setting(0.1, 1e-4, 10.0)
+    # Weight of the corrections' squared accelerations over the window, relative to the prior.
+    accel_weight: float = setting(4.0, 0.0, 1e6)
+    # Body vertices fitted (farthest point sampled on the template) and points per player and frame
+    # (farthest point sampled beyond: the cost grows with the batch's largest count, and a near
+    # player's 200 points say little more about his pose than 64 spread over him).
+    vertices: int = setting(512, 1, 100_000)
+    points: int = setting(64, 1, 100_000)
 
     def __post_init__(self):
-        if self.iterations < 0 or min(self.refresh, self.basis, self.vertices, self.points) < 1:
-            raise ValueError("fit: iterations must be >= 0, refresh, basis, vertices and points >= 1")
-        if min(self.sigma_m, self.prior_rad, self.prior_m) <= 0 or min(self.tangent_weight, self.accel_weight) < 0:
-            raise ValueError("fit: sigma_m, prior_rad and prior_m must be positive, tangent_weight and accel_weight not negative")
+        check_bounds(self, "fit")
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from sportcap.body.skeleton import NUM_ANCHORS, NUM_BETAS, NUM_JOINTS, PARENTS
+from sportcap.errors import ConfigError
 
 BACKGROUND = NUM_JOINTS  # part label of points not on the person
 
@@ -59,7 +60,7 @@ class ModelConfig:
         names = {f for f in ModelConfig.__dataclass_fields__}
         bad = sorted(set(d) - names)
         if bad:
-            raise ValueError(f"model: unknown key {bad[0]!r} (known: {', '.join(sorted(names))})")
+            raise ConfigError(f"model: unknown key {bad[0]!r} (known: {', '.join(sorted(names))})")
         d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
         return ModelConfig(**d)
 

@@ -26,6 +26,7 @@ import torch
 
 from sportcap.body.lbs import batch_rodrigues, matrix_to_axis_angle, unwrap_rotation_vectors
 from sportcap.body.skeleton import NUM_JOINTS
+from sportcap.errors import ConfigError
 from sportcap.records import FrameResult
 from sportcap.sparkle.capture import body_joints
 from sportcap.sparkle.temporal import seam_smoother
@@ -39,7 +40,7 @@ class Smoother:
 
     def __init__(self, period: int, weight: float, body):
         if period < 1 or weight < 0:
-            raise ValueError(f"smoother: period must be at least 1 and weight not negative, got {period} and {weight}")
+            raise ConfigError(f"smoother: period must be at least 1 and weight not negative, got {period} and {weight}")
         # as many frames each side as leave two fixed ones between one span's moved frames and the next's
         self.half = max(0, (period - 2) // 2) if weight > 0 else 0
         self.period, self._body = period, body

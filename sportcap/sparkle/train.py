@@ -27,7 +27,7 @@ import torch
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
 from sportcap.config import Choice, ListOf, Number, Optional, display_path, load_yaml
-from sportcap.errors import ConfigError
+from sportcap.errors import ConfigError, InputError
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.baseline import losses as baseline_losses
@@ -225,7 +225,7 @@ def train(cfg: TrainConfig, out: str | os.PathLike, data_dir: str | os.PathLike 
         if not restart_schedule:
             step, history = started_from["steps"], list(obj["meta"].get("history", []))
             if step >= t["steps"]:
-                raise ValueError(f"{init}: already trained {step} steps; ask for more (--steps)")
+                raise InputError(f"{init}: already trained {step} steps; ask for more (--steps)")
         print(f"starting from {display_path(init)} ({started_from['steps']} steps) at step {step}", flush=True)
     n_params = parameter_count(model)
     print(f"{cfg.kind} model: {n_params:,} parameters; {len(tr)} train / {len(va)} val windows; {t['steps']} steps on {device}", flush=True)
