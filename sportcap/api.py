@@ -45,8 +45,8 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: str | os.Pat
     checkpoint and pose override it as the command's --venue, --calibration, --checkpoint and
     --no-pose do.
     """
-    from sportcap.process import PipelineConfig
-    from sportcap.process import process as run
+    from sportcap.pipeline import PipelineConfig
+    from sportcap.pipeline import process as run
 
     cfg = PipelineConfig.load(config).with_overrides(venue, None if pose else False, checkpoint)
     return run(log, out, cfg, calibration=None if calibration is None else str(calibration), progress=progress)

@@ -117,7 +117,7 @@ def bench_pipeline(workdir, players: int = 22, duration_s: float = 10.0, seed: i
     from pathlib import Path
 
     from sportcap.allocator import ENV
-    from sportcap.process import IngestConfig, PipelineConfig, process
+    from sportcap.pipeline import IngestConfig, PipelineConfig, process
     from sportcap.sim.session import SimConfig, is_current, simulate
 
     other = baseline.removeprefix(CONFIG_BASELINE) if baseline.startswith(CONFIG_BASELINE) else None
@@ -284,7 +284,7 @@ def bench_fit(players: int = 22, window: int = 8, points=(30, 64), iterations=(3
     import dataclasses
 
     from sportcap.config import find_config
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
     from sportcap.sparkle import fit as F
     from sportcap.sparkle.estimate import estimate
     from sportcap.sparkle.train import TrainConfig

@@ -89,7 +89,7 @@ def _config_show(args) -> int:
     import yaml
 
     from sportcap.config import to_mapping
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     print(yaml.safe_dump(to_mapping(PipelineConfig.load(args.name)), sort_keys=False), end="")
     return 0
@@ -101,7 +101,7 @@ def _process(args) -> int:
 
         raise InputError(f"{args.log}: no such file or folder")
     from sportcap.device import describe, resolve_device
-    from sportcap.process import OUTPUTS, PipelineConfig, process
+    from sportcap.pipeline import OUTPUTS, PipelineConfig, process
 
     device = resolve_device(args.device)
     cfg = PipelineConfig.load(args.config).with_overrides(args.venue, False if args.no_pose else None, args.checkpoint)

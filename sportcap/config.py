@@ -42,7 +42,7 @@ import yaml
 import sportcap
 from sportcap.errors import ConfigError
 
-CONFIG_DIR = Path(sportcap.__file__).resolve().parents[1] / "configs"
+CONFIG_DIR = Path(sportcap.__file__).resolve().parent / "configs"  # package data; ./configs links here
 _MISSING = object()
 
 
@@ -98,7 +98,8 @@ def error(source: str, path: str, problem: str) -> ConfigError:
 
 
 def display_path(path: str | os.PathLike) -> str:
-    """`path` relative to the repository (or the working directory) when inside it, for messages."""
+    """`path` for messages: a shipped config as configs/..., a file under the working directory
+    relative to it, any other as given."""
     p = Path(path).resolve()
     for base in (CONFIG_DIR.parent, Path.cwd()):
         if p.is_relative_to(base):
@@ -107,7 +108,7 @@ def display_path(path: str | os.PathLike) -> str:
 
 
 def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
-    """An existing file path as given, else `configs/<kind>/<name>.yaml` of this repository.
+    """An existing file path as given, else the shipped `configs/<kind>/<name>.yaml`.
 
     Raises ConfigError listing the shipped names when neither exists.
     """

@@ -17,7 +17,7 @@ def run_demo(out: Path, players: int = 25, duration_s: float = 20.0, seed: int =
     from sportcap.atomic import atomic_path
     from sportcap.evaluate.pose import evaluate_pose, format_table, read_ground_truth, sensor_positions
     from sportcap.export.bodies import read_bodies
-    from sportcap.process import PipelineConfig, process
+    from sportcap.pipeline import PipelineConfig, process
     from sportcap.sim.session import SimConfig, simulate
 
     t0 = time.time()

@@ -283,7 +283,7 @@ def _run_real(path: Path, tmp_path: Path) -> dict:
 
     from sportcap.calibrate import calibrate, write_calibration
     from sportcap.formats import open_log
-    from sportcap.process import OutputsConfig, PipelineConfig, process
+    from sportcap.pipeline import OutputsConfig, PipelineConfig, process
 
     source = open_log(path)
     cal = tmp_path / "cal.yaml"

@@ -17,7 +17,7 @@ from sportcap.batch.job import Job, finished
 from sportcap.batch.run import _lock, pipeline_config
 from sportcap.cli import main
 from sportcap.errors import OutputError
-from sportcap.process import process
+from sportcap.pipeline import process
 from sportcap.sim.session import SimConfig, simulate
 
 GOOD = ("s1", "s2", "s3")

@@ -65,7 +65,7 @@ def test_bad_values_name_file_and_key(bad, message):
 
 def test_config_show_prints_every_key_and_reads_back_as_the_same_config(tmp_path, capsys):
     from sportcap.cli import main
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     assert main(["config", "show", "fit"]) == 0
     shown = tmp_path / "shown.yaml"
@@ -75,6 +75,6 @@ def test_config_show_prints_every_key_and_reads_back_as_the_same_config(tmp_path
 
 
 def test_the_default_pipeline_file_changes_nothing():
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     assert PipelineConfig.load("default") == PipelineConfig.load(None) == PipelineConfig()

@@ -122,7 +122,7 @@ def test_reading_ahead_gives_the_outputs_of_reading_in_the_main_thread(session, 
 
 
 def test_ingest_read_ahead_is_a_validated_config_key(tmp_path):
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
     cfg.write_text("ingest:\n  read_ahead: 2\n")
@@ -135,7 +135,7 @@ def test_ingest_read_ahead_is_a_validated_config_key(tmp_path):
 
 
 def test_pose_blend_is_a_validated_config_key(tmp_path):
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
     cfg.write_text("pose:\n  blend: false\n")
@@ -158,7 +158,7 @@ def test_process_with_the_fit_preset(session, tiny_checkpoint, tmp_path):
 
 
 def test_pose_fit_is_a_validated_config_section(tmp_path):
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
     default = PipelineConfig.load(None)
@@ -185,7 +185,7 @@ def test_pose_fit_is_a_validated_config_section(tmp_path):
 
 
 def test_outputs_section_is_validated(tmp_path):
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     cfg = tmp_path / "p.yaml"
     assert PipelineConfig.load(None).outputs.rrd_footer  # random access in rerun's readers by default
@@ -267,7 +267,7 @@ def test_a_tracks_fragments_are_its_points():
     of its detection and of the fragments cut off its player, and a coasting track none."""
     from types import SimpleNamespace
 
-    from sportcap.process import _result
+    from sportcap.pipeline import _result
 
     det = SimpleNamespace(point_cluster=np.array([0, 1, -1, 2, 1], np.int32), moving_points=np.zeros((5, 3), np.float32))
     mine = SimpleNamespace(track_id=4, clusters=(1, 2), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
@@ -281,7 +281,7 @@ def test_bf16_on_a_cpu_without_bfloat16_instructions_is_warned_about(session, ti
     # on an AVX2-only CPU the network took 3.8 times as long in bfloat16 (sportcap bench pose --bf16)
     import dataclasses
 
-    import sportcap.process as P
+    import sportcap.pipeline as P
 
     monkeypatch.setattr(P, "cpu_has_bf16", lambda: False)
     cfg = P.PipelineConfig.load(None)

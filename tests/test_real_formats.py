@@ -218,7 +218,7 @@ def test_every_real_file_converts_and_reads_back(path, tmp_path):
 def test_every_real_file_is_processed_with_no_sweep_lost(path, tmp_path):
     """`sportcap process` (in process, tracking only) makes one frame per sweep of each real file
     and counts, per sensor, the sweeps and points read in summary.json."""
-    from sportcap.process import PipelineConfig, process
+    from sportcap.pipeline import PipelineConfig, process
 
     src, frames, _ = _read(path)
     cfg = PipelineConfig.from_overrides({"pose": {"enabled": False}, "outputs": {"rrd": False, "result_mcap": False},
@@ -312,7 +312,7 @@ def test_osf_and_pcapng_hold_the_same_sweeps(tmp_path):
 def test_a_cut_capture_gives_its_sweeps_and_says_where_it_is_cut(tmp_path):
     """The decoders stop quietly at a cut record; the readers hand on the sweeps before it and
     report the cut, and process marks the run damaged (exit status 1 from the command line)."""
-    from sportcap.process import PipelineConfig, process
+    from sportcap.pipeline import PipelineConfig, process
 
     cut = tmp_path / "cut.pcap"
     cut.write_bytes((REAL / "velodyne" / "hdl32_example.pcap").read_bytes()[:700_000])
@@ -784,7 +784,7 @@ def test_the_period_is_set_by_ingest_period_ms(tmp_path):
     slots they share the others' frames (3 frames), in 50 ms slots they get frames of their own
     (4: slots 0, 2, 4, 6); either way no sweep is lost."""
     from sportcap.errors import ConfigError
-    from sportcap.process import PipelineConfig, process
+    from sportcap.pipeline import PipelineConfig, process
 
     bag = tmp_path / "drive.bag"
     _write_ros1_bag(bag)

@@ -383,7 +383,7 @@ def test_mot_frames_are_numbered_by_time_slot_after_a_lost_chunk(log, previous, 
 def test_non_finite_config_numbers_are_refused_naming_the_key(value, tmp_path):
     """Regression: .nan and .inf passed validation (and gave 0 tracks)."""
     from sportcap.errors import ConfigError
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     keys = (("tracker", "gate_m"), ("detector", "max_top_m"), ("pose", "seam_weight"), ("ingest", "period_ms"))
     for section, key in keys:
@@ -481,7 +481,7 @@ def test_damage_is_reported_as_problems_and_marks_the_result(log, tmp_path, caps
 
 
 def test_the_command_line_gives_one_line_for_refusals_and_a_traceback_for_bugs(log, tmp_path, monkeypatch, capsys):
-    import sportcap.process as P
+    import sportcap.pipeline as P
 
     rc, _, err = process(capsys, tmp_path / "missing.mcap", tmp_path / "o")
     assert rc == 1 and err == f"sportcap: {tmp_path / 'missing.mcap'}: no such file or folder\n"

@@ -64,7 +64,7 @@ def cpu_split(log: Path, pose: bool) -> None:
     import torch
 
     from sportcap.allocator import keep_freed_memory
-    from sportcap.process import PipelineConfig, process
+    from sportcap.pipeline import PipelineConfig, process
 
     keep_freed_memory()  # as the command does
     torch.set_num_threads(1)

@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 from sportcap import evaluate
 from sportcap.calibrate import calibrate, write_calibration
 from sportcap.formats import lidar_mcap
-from sportcap.process import OutputsConfig, PipelineConfig, process
+from sportcap.pipeline import OutputsConfig, PipelineConfig, process
 from sportcap.records import SensorPose
 from sportcap.sim.session import SimConfig, is_current, simulate
 from sportcap.venue import load_venue

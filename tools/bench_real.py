@@ -188,7 +188,7 @@ def tracks(path: Path, calibration: Path, folder: Path) -> tuple[int, int, dict]
     """(frames, confirmed tracks, per-sensor counts) of process, tracking only."""
     import dataclasses
 
-    from sportcap.process import OutputsConfig, PipelineConfig, process
+    from sportcap.pipeline import OutputsConfig, PipelineConfig, process
 
     cfg = PipelineConfig.load(None)
     cfg = dataclasses.replace(cfg, pose=dataclasses.replace(cfg.pose, enabled=False), outputs=OutputsConfig(rrd=False, result_mcap=False))

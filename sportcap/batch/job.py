@@ -1,7 +1,7 @@
 """One log of a batch, as a worker runs it: process into a staging folder, then rename it into place.
 
 `run_job` is what both engines run (a ProcessPoolExecutor worker or a Ray task). The log is
-processed by `sportcap.process.process` into `DIR/.<name>.tmp-<host>-<pid>/`; only when it has
+processed by `sportcap.pipeline.process` into `DIR/.<name>.tmp-<host>-<pid>/`; only when it has
 finished is that folder renamed to `DIR/<name>/`, so an output folder is always complete, and a
 worker killed mid-log leaves only its staging folder (removed by the next run). Then the log's
 record, with the key it was run under, goes to `DIR/.batch/<name>.json`; a later run skips the
@@ -153,7 +153,7 @@ def run_job(job: Job) -> dict:
 
 
 def _process(job: Job, staging: Path) -> dict:
-    from sportcap.process import process
+    from sportcap.pipeline import process
 
     cfg = job.config
     if not job.read_ahead:

@@ -150,7 +150,7 @@ def _check(path: Path, e: Entry, check_logs: bool, cache: dict) -> list[str]:
 def _loads(where: str, e: Entry, cache: dict) -> list[str]:
     """The entry's config and venue, loaded as the run will load them: their errors, now (each
     distinct value once)."""
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
     from sportcap.venue import load_venue
 
     problems = []

@@ -42,7 +42,7 @@ class BatchOptions:
 def pipeline_config(entry: Entry, options: BatchOptions):
     """The PipelineConfig an entry runs with: its config (else the batch's), its venue (else the
     batch's, else the config's), the batch's --no-pose and --checkpoint."""
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
 
     return PipelineConfig.load(entry.config or options.config).with_overrides(
         entry.venue or options.venue, None if options.pose else False, options.checkpoint)

@@ -4,7 +4,7 @@
 frame, `frame,timestamp_ns,track_id,x,y,z,vx,vy,length,width,height,n_points,confidence`, frames
 0-based, metres and m/s to 4 decimals. MOTChallenge-3D: `frame,id,-1,-1,-1,-1,conf,x,y,z`,
 frames 1-based, no header (the four -1 are the unused 2D box). `FrameResult.frame` is the log's
-time slot (sportcap.process numbers frames so), so frames lost to damage leave a gap in both
+time slot (sportcap.pipeline numbers frames so), so frames lost to damage leave a gap in both
 files: MOT text, which has no times, keeps each frame at its time.
 """
 

@@ -62,7 +62,7 @@ def track_session(folder: Path, venue: str, config=None, baseline: bool = True) 
     seconds spent)."""
     from sportcap.detect import Detector
     from sportcap.ingest import frames
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
     from sportcap.track import Tracker
     from sportcap.track.baseline import BaselineTracker, dbscan_detections
     from sportcap.track.offline import Stitcher
@@ -125,7 +125,7 @@ def bench_tracking(workdir, seeds=(101, 102), cases=("open", "corner", "basketba
     config: the pipeline config whose detector and tracker run (default: default)."""
     import torch
 
-    from sportcap.process import PipelineConfig
+    from sportcap.pipeline import PipelineConfig
     from sportcap.track.causes import CAUSES
 
     torch.set_num_threads(1)
