@@ -196,6 +196,32 @@ def test_vegetation_flickering_at_the_edge_gives_no_detections():
     assert seen >= 48  # of 50: the walker is still found
 
 
+def test_players_crossing_a_beam_at_changing_ranges_are_not_taken_for_flicker():
+    """On a small court players cross the same beams again and again, each crossing at its own
+    range and often seen twice with the floor between (two legs): those beams stay unmasked. A
+    beam whose near return keeps coming back at one range (a branch) is masked."""
+    pts, ring, _ = scene(0)
+    r0 = np.linalg.norm(pts, axis=1)
+    az = np.degrees(np.arctan2(pts[:, 1], pts[:, 0]))
+    far = (r0 > 14.0) & (r0 < 20.0)
+    court, branch = far & (az > 0) & (az < 30), far & (az > 90) & (az < 120)
+    assert court.sum() > 20 and branch.sum() > 20
+    crossings = [8.0, 8.05, 5.0, 5.05, 11.0, 11.05, 6.5, 6.55, 9.5, 9.55, 4.5, 4.55, 7.2, 7.25]
+    bg = RangeBackground()
+    for k in range(5):
+        bg.apply("s0", k * PERIOD, pts, ring)
+    k = 5
+    for r in crossings:
+        near = pts.copy()
+        near[court] *= (r / r0[court])[:, None]
+        near[branch] *= (8.0 / r0[branch])[:, None]
+        moving = bg.apply("s0", k * PERIOD, near, ring)
+        assert moving[court].all(), (k, r)
+        bg.apply("s0", (k + 1) * PERIOD, pts, ring)  # the floor between
+        k += 2
+    assert not moving[branch].any()  # the branch, back at 8 m seven times, is masked
+
+
 def test_a_sloped_bank_is_ground_and_a_player_on_it_keeps_his_height():
     det = Detector(load_venue("football"))
     on_bank = lambda k: (15.0, -4.0 + 0.15 * k)  # 2 m up the bank

@@ -3,11 +3,10 @@ precision against the simulator's ground truth on short open-play and corner ses
 
 import numpy as np
 import pytest
-import yaml
 
-from sportcap.config import CONFIG_DIR
 from sportcap.detect import Detector, DetectorConfig, find_players, score_frame
 from sportcap.detect.background import RangeBackground, learn_layout
+from sportcap.errors import ConfigError
 from sportcap.ingest import frames
 from sportcap.records import Detections, Frame, Scan
 from sportcap.venue import load_venue
@@ -259,12 +258,19 @@ def test_predictions_overrule_a_peak_split_that_cuts_off_an_arm():
 
 def test_a_keeper_seen_by_two_points_is_a_low_confidence_detection():
     # Regression (corner seeds 101-104): a keeper in his goal, below the near sensor's view, shows
-    # 2-6 points; at two he was dropped. A far player of a sparse rig (four VLP-16) shows 1-4: one
-    # point is a detection too, of low confidence.
+    # 2-6 points; at two he was dropped. Two points only extend a track (below high_thresh). A far
+    # player of a sparse rig (four VLP-16, configs/pipeline/sparse.yaml) shows 1-4: there one point
+    # is a detection too, of low confidence.
+    from sportcap.pipeline import PipelineConfig
+
     pts = np.array([[52.9, 3.1, 1.2], [52.95, 3.15, 1.45]])
     d = find_players(pts, DetectorConfig()).detections
-    assert len(d.n_points) == 1 and d.n_points[0] == 2 and 0.3 < d.confidence[0] < 0.7
-    one = find_players(pts[:1], DetectorConfig()).detections
+    assert len(d.n_points) == 1 and d.n_points[0] == 2 and 0.1 < d.confidence[0] < 0.5
+    assert len(find_players(pts[:1], DetectorConfig()).detections) == 0
+    sparse = PipelineConfig.load("sparse")
+    d = find_players(pts, sparse.detector).detections
+    assert len(d.n_points) == 1 and sparse.tracker.high_thresh < d.confidence[0] < 0.7
+    one = find_players(pts[:1], sparse.detector).detections
     assert len(one.n_points) == 1 and one.confidence[0] < min(0.4, d.confidence[0])
 
 
@@ -297,21 +303,24 @@ def test_empty_frame():
 
 # --- config -----------------------------------------------------------------------------------
 
-def test_config_yaml_holds_the_defaults_and_bad_keys_fail():
-    doc = yaml.safe_load((CONFIG_DIR / "pipeline" / "detector.yaml").read_text())
-    assert DetectorConfig.from_dict(doc["detector"], "detector.yaml") == DetectorConfig()
-    assert DetectorConfig.from_dict({"min_points": 5, "link_m": 1}, "x.yaml").link_m == 1.0
+def test_bad_config_keys_fail_naming_the_key():
+    from sportcap.pipeline import PipelineConfig
+
+    assert PipelineConfig.from_overrides({"detector": {"min_points": 5, "link_m": 1}}).detector.link_m == 1.0
     cases = [
-        ({"min_point": 5}, "x.yaml: detector.min_point: unknown key (did you mean 'min_points'?)"),
+        ({"min_point": 5}, "x.yaml: detector: unknown key 'min_point' (did you mean 'min_points'?)"),
         ({"min_points": 2.5}, "x.yaml: detector.min_points: expected an integer"),
         ({"cell_m": "a"}, "x.yaml: detector.cell_m: expected a number"),
         ({"peak_split": 1}, "x.yaml: detector.peak_split: expected true or false"),
-        ({"cell_m": -1.0}, "x.yaml: detector.cell_m: expected a value in"),
+        ({"cell_m": -1.0}, "x.yaml: detector.cell_m: expected a number in [0.01, 1]"),
+        ({"z_min_m": 3.0}, "x.yaml: detector: z_max_m: must be above z_min_m"),
     ]
     for d, msg in cases:
-        with pytest.raises(ValueError) as e:
-            DetectorConfig.from_dict(d, "x.yaml")
-        assert str(e.value).startswith(msg) and "\n" not in str(e.value)
+        with pytest.raises(ConfigError) as e:
+            PipelineConfig.from_overrides({"detector": d}, "x.yaml")
+        assert str(e.value).startswith(msg) and "\n" not in str(e.value), str(e.value)
+    with pytest.raises(ConfigError, match="detector.cell_m"):  # settings built in code are checked too
+        DetectorConfig(cell_m=-1.0)
 
 
 # --- simulated sessions -----------------------------------------------------------------------

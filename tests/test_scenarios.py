@@ -7,7 +7,14 @@ import numpy as np
 import pytest
 
 from sportcap.errors import ConfigError
-from sportcap.sim.play import CENTRE_CIRCLE_M, KICKOFF_HOLD_S, MIN_SEPARATION_M, TEAM_REFEREE, _Drill, simulate_play
+from sportcap.sim.play import (
+    CENTRE_CIRCLE_M,
+    KICKOFF_HOLD_S,
+    MIN_SEPARATION_M,
+    TEAM_REFEREE,
+    simulate_play,
+)
+from sportcap.sim.setpieces import _Drill
 
 PITCH = (105.0, 68.0)
 

@@ -3,16 +3,16 @@ synthetic football scenes scored with sportcap.evaluate, and the naive baseline.
 
 import numpy as np
 import pytest
-import yaml
 
+from sportcap.errors import ConfigError
 from sportcap.evaluate import TrackSet, evaluate
+from sportcap.pipeline import PipelineConfig
 from sportcap.records import Detections
 from sportcap.track import Tracker, TrackerConfig, kalman
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
 from sportcap.track.tracker import assign, gated_cost, height_cost
 
 STEP_NS = 100_000_000  # 10 Hz
-CONFIG = "configs/pipeline/tracker.yaml"
 
 
 def frame(stamp_ns, xy, conf=None, n_points=None, height=1.8):
@@ -361,33 +361,29 @@ def test_detections_validation():
 
 # --- Configuration --------------------------------------------------------------------------------
 
-def test_config_file_is_the_defaults():
-    with open(CONFIG) as fh:
-        section = yaml.safe_load(fh)["tracker"]
-    assert TrackerConfig.from_dict(section, CONFIG) == TrackerConfig()
-    assert set(section) == set(TrackerConfig.__dataclass_fields__)
-
-
 @pytest.mark.parametrize("bad, key", [
-    ({"max_lost": 2.0}, "max_lost"),
-    ({"min_hits": 2.5}, "min_hits"),
-    ({"oc_reupdate": "yes"}, "oc_reupdate"),
-    ({"gate_m": True}, "gate_m"),
-    ({"gate_m": "2"}, "gate_m"),
-    ({"min_hits": 0}, "min_hits"),
-    ({"low_thresh": 0.8}, "low_thresh"),
-    ({"confidence_weight": -1.0}, "confidence_weight"),
-    ({"birth_min_sep_m": -0.1}, "birth_min_sep_m"),
-    ({"confirm_window": 2}, "confirm_window"),
+    ({"max_lost": 2.0}, "tracker: unknown key 'max_lost'"),
+    ({"min_hits": 2.5}, "tracker.min_hits: expected an integer"),
+    ({"oc_reupdate": "yes"}, "tracker.oc_reupdate: expected true or false"),
+    ({"gate_m": True}, "tracker.gate_m: expected a number"),
+    ({"gate_m": "2"}, "tracker.gate_m: expected a number"),
+    ({"min_hits": 0}, "tracker.min_hits: expected an integer in [1, "),
+    ({"low_thresh": 0.8}, "tracker: low_thresh: must be at most high_thresh"),
+    ({"confidence_weight": -1.0}, "tracker.confidence_weight: expected a number in [0, "),
+    ({"birth_min_sep_m": -0.1}, "tracker.birth_min_sep_m: expected a number in [0, "),
+    ({"confirm_window": 2}, "tracker: confirm_window: must be at least min_hits"),
+    ({"offline_lag_s": 5.0}, "tracker: offline_lag_s: must be at least 2 x offline_window_s"),
 ])
 def test_config_errors_name_the_key(bad, key):
-    with pytest.raises(ValueError) as e:
-        TrackerConfig.from_dict(bad, "pipeline.yaml")
+    with pytest.raises(ConfigError) as e:
+        PipelineConfig.from_overrides({"tracker": bad}, "pipeline.yaml")
     msg = str(e.value)
-    assert msg.startswith(f"pipeline.yaml: tracker.{key}: ") and "\n" not in msg
-    with pytest.raises(ValueError, match="expected a mapping"):
-        TrackerConfig.from_dict([1], "pipeline.yaml")
-    assert TrackerConfig.from_dict({"max_lost_s": 3}, "x").max_lost_s == 3.0  # an int is a fine float
+    assert msg.startswith(f"pipeline.yaml: {key}") and "\n" not in msg, msg
+    with pytest.raises(ConfigError, match="expected a mapping"):
+        PipelineConfig.from_overrides({"tracker": [1]}, "pipeline.yaml")
+    assert PipelineConfig.from_overrides({"tracker": {"max_lost_s": 3}}).tracker.max_lost_s == 3.0  # an int is a float
+    with pytest.raises(ConfigError, match="tracker.min_hits"):  # settings built in code are checked too
+        TrackerConfig(min_hits=0)
 
 
 # --- Baseline -------------------------------------------------------------------------------------

@@ -67,3 +67,4 @@ def test_every_case_names_a_scenario_venue_and_rig():
     for name, case in CASES.items():
         assert SPORT[case.scenario] == case.venue, name
         assert find_config("sensors", case.rig).is_file() and case.players >= 1
+        assert case.config is None or find_config("pipeline", case.config).is_file(), name

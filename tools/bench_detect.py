@@ -4,6 +4,7 @@
     python tools/bench_detect.py --scenario corner --players 12 --compare-split
     python tools/bench_detect.py --session out/sim                 # an existing `sportcap simulate` folder
     python tools/bench_detect.py --predicted 0.15                  # feed truth + 0.15 m noise as tracker predictions
+    python tools/bench_detect.py --session DIR --compare-mask      # also without the flicker mask, same frames
     python tools/bench_detect.py --blob 10000                      # cost on a vegetated slope of 10,000 moving points
 
 Prints the median (and 90th percentile) milliseconds per stage per frame, points per stage, the
@@ -150,6 +151,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=10, help="frames skipped while the background is learned")
     ap.add_argument("--compare-split", action="store_true", help="also run without the head-peak split")
+    ap.add_argument("--compare-mask", action="store_true", help="also run without the background's flicker mask")
     ap.add_argument("--predicted", type=float, help="pass the truth plus this noise (m) as tracker predictions")
     ap.add_argument("--blob", type=int, metavar="N", help="only time a vegetated slope of N moving points (see above)")
     a = ap.parse_args(argv)
@@ -159,6 +161,8 @@ def main(argv=None) -> int:
     configs = {"default": DetectorConfig()}
     if a.compare_split:
         configs["no head-peak split"] = DetectorConfig(peak_split=False)
+    if a.compare_mask:
+        configs["no flicker mask"] = DetectorConfig(background_flicker_max=1e9)
     with tempfile.TemporaryDirectory() as tmp:
         session = a.session
         if session is None:

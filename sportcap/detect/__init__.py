@@ -6,6 +6,12 @@ ground returns, keep what is closer than a background range image learned from t
 peaks or the tracker's predictions (sportcap.detect.cluster), reject what is not person-shaped.
 """
 
-from sportcap.detect.detector import Detector, DetectorConfig, DetectorOutput, find_players, score_frame
+from sportcap.detect.detector import (
+    Detector,
+    DetectorConfig,
+    DetectorOutput,
+    find_players,
+    score_frame,
+)
 
 __all__ = ["Detector", "DetectorConfig", "DetectorOutput", "find_players", "score_frame"]

@@ -14,10 +14,13 @@ grass behind him, and a moving player never becomes background), except that
 - a cell that flickers is masked: one whose return, after showing its background, keeps coming
   back to the nearer surface it showed before (within FLICKER_SAME_M: a branch swaying in and out
   of a beam, a flag, the edge of a post or a table that the beam's footprint half covers).
-  `flicker` counts such returns, decaying with time constant `flicker_tau_s`; a cell above
-  `flicker_max` gives no foreground. A player crossing a beam is seen on it once, at a range the
-  next player crossing it is unlikely to share (counting every return nearer than the background
-  after it, as for leaves at any depth, cost 2 % of the detections in 20 s of open play).
+  `flicker` counts such returns, decaying with time constant `flicker_tau_s`, and a near return
+  at another range starts the count again; a cell above `flicker_max` gives no foreground. A
+  player crossing a beam is seen on it at ranges that change as he moves, and the next one at his
+  own range: neither adds up. (Counting every return nearer than the background, as for leaves at
+  any depth, costs 2 % of the detections in 20 s of open play; counting those at the same range
+  without starting over at another costs 5 % of the player points on a basketball court, where
+  ten players cross the same beams again and again: tools/bench_detect.py --compare-mask.)
 
 Goal posts and flags are the farthest surface on their beams from the first sweep, so they are
 background at once. A player standing in view at the start is background for that sensor until
@@ -405,11 +408,13 @@ class _Image:
             np.minimum.at(close, cell, r)  # the nearest return of each cell in this sweep
             self.first.learn(u, close[u], now, margin, adopt_s)
         near = self.last.learn(u, f, now, margin, adopt_s)
-        again = near & ~self.was_near[u] & (np.abs(f - self.near_r[u]) < FLICKER_SAME_M)
+        same = np.abs(f - self.near_r[u]) < FLICKER_SAME_M
+        again = near & ~self.was_near[u] & same
         tau = flicker[0]
         if self.last_s is not None:
             self.flicker *= np.float32(np.exp(-max(float(now) - self.last_s, 0.0) / tau))
         self.flicker[u[again]] += 1.0
+        self.flicker[u[near & ~same]] = 0.0  # a surface at another range: a player, not the branch
         self.near_r[u[near]] = f[near]
         self.was_near[u] = near
         self.last_s = float(now)

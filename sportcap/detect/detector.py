@@ -18,8 +18,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
 import math
 import time
 from collections.abc import Iterable
@@ -30,120 +28,120 @@ import numpy as np
 from matplotlib.path import Path as PolygonPath
 from scipy.optimize import linear_sum_assignment
 
+from sportcap.config import check_bounds, setting
 from sportcap.detect.background import RangeBackground
 from sportcap.detect.cluster import ClusterShape, cluster, shapes
 from sportcap.detect.ground import GroundGrid
-from sportcap.errors import ConfigError
 from sportcap.records import Detections, Frame, Venue
 
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    """Detector settings (configs/pipeline/detector.yaml documents each). Metres, seconds."""
+    """Detector settings: the `detector` section of a pipeline config (sportcap.config's
+    from_mapping checks a YAML's overrides against these fields and their bounds). Metres,
+    seconds, venue frame (ground at z = 0)."""
 
+    # 1. Crop: inside the venue's activity zone (field plus margin) and this height band.
     z_min_m: float = -0.3
     z_max_m: float = 2.6
+    # 2. Ground: drop returns at most this high above the ground. The background model already
+    # drops the grass, so this is low and costs only the soles of the shoes (a 0.2 m cut would lose
+    # ankles and shins). The ground is the floor (z = 0) but where the lowest static returns of a
+    # ground_cell_m square of the zone lie more than ground_raise_m above it (a bank, a ramp): there
+    # heights are taken from them.
     ground_z_m: float = 0.08
-    background_margin_m: float = 0.3
-    background_adopt_s: float = 20.0
-    background_sky_s: float = 0.5
-    background_columns: int = 0
-    background_bin_deg: float = 0.35
-    background_warmup_s: float = 5.0
-    background_flicker_tau_s: float = 30.0
-    background_flicker_max: float = 2.5
-    motion_far_share: float = 0.01
-    motion_sweeps: int = 1
-    ground_cell_m: float = 1.0
-    ground_raise_m: float = 0.15
-    cell_m: float = 0.1
-    link_m: float = 0.2
+    ground_cell_m: float = setting(1.0, 0.05, 100.0)
+    ground_raise_m: float = setting(0.15, 0.0, math.inf)
+    # 3. Background: per sensor, a range image of the farthest surface each beam keeps seeing,
+    # learned from the log (no empty-scene capture). Moving = closer than it by margin_m. A cell with
+    # no return for sky_s gets an infinite background (sky); one whose returns stay closer for
+    # adopt_s takes the closer range (a player standing still that long fades into it).
+    background_margin_m: float = setting(0.3, 0.0, math.inf)
+    background_adopt_s: float = setting(20.0, 0.0, math.inf)
+    background_sky_s: float = setting(0.5, 0.0, math.inf)
+    # Columns of a spinning sensor's range image: 0 = learn from its first sweep (and each ring's
+    # azimuth offset); non-spinning scanners get a grid of background_bin_deg over elevation x azimuth.
+    background_columns: int = setting(0, 0, 1048576)
+    background_bin_deg: float = setting(0.35, 0.01, 10.0)
+    # Learned from the log's first warmup_s before its first frame is detected, so players standing
+    # in view at the start are found once they have moved within it.
+    background_warmup_s: float = setting(5.0, 0.0, math.inf)
+    # A cell whose return, after showing its background, keeps coming back to the nearer surface it
+    # showed before (a branch swaying in and out of a beam, a flag, a half-covered edge) flickers:
+    # such returns are counted with decay over flicker_tau_s, and a cell above flicker_max gives no
+    # foreground.
+    background_flicker_tau_s: float = setting(30.0, 0.01, math.inf)
+    background_flicker_max: float = setting(2.5, 0.0, math.inf)
+    # A sensor that sees beyond its background (by the margin) with more than motion_far_share of
+    # its returns (and a tenth of those off it either way) in motion_sweeps sweeps running is judged
+    # moving (a vehicle, a swaying or knocked pole): from then on its returns give no foreground. A
+    # still one sees beyond it only where a player it had taken for background stepped away.
+    motion_far_share: float = setting(0.01, 0.0, 1.0)
+    motion_sweeps: int = setting(1, 1, math.inf)
+    # 4. Clustering on a bird's-eye grid: cell size, and dilation that links cells up to 2 x link_m
+    # apart (a far player is a few scan lines 0.2-0.4 m apart).
+    cell_m: float = setting(0.1, 0.01, 1.0)
+    link_m: float = setting(0.2, 0.0, 2.0)
+    # Splitting players in contact by height peaks: a peak is the highest cell within peak_radius_m
+    # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
+    # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
+    # head_radius_m). Only clusters that one sensor sees with split_min_points points are split; each
+    # part keeps part_min_fraction of the points and one below part_max_bottom_m (legs: a part
+    # without is an arm or a shoulder). The search is bounded (a vegetated slope is one cluster of
+    # thousands of points and hundreds of peaks): a cluster offers its split_max_peaks highest peaks,
+    # peaks more than split_max_pair_m apart need no dip (one body reaches less far), and a frame
+    # evaluates at most split_max_pairs pairs, the smallest clusters first (22 players in a corner
+    # need at most about 25); a cluster beyond that budget is not split by its peaks.
     peak_split: bool = True
-    peak_radius_m: float = 0.25
-    peak_min_z_m: float = 0.7
-    peak_min_sep_m: float = 0.35
-    peak_min_dip_m: float = 0.15
-    head_radius_m: float = 0.15
-    split_min_points: int = 30
-    split_max_peaks: int = 24
-    split_max_pairs: int = 200
-    split_max_pair_m: float = 1.5
-    part_min_fraction: float = 0.2
+    peak_radius_m: float = setting(0.25, 0.01, 2.0)
+    peak_min_z_m: float = setting(0.7, 0.0, math.inf)
+    peak_min_sep_m: float = setting(0.35, 0.0, math.inf)
+    peak_min_dip_m: float = setting(0.15, 0.0, math.inf)
+    head_radius_m: float = setting(0.15, 0.01, 1.0)
+    split_min_points: int = setting(30, 0, math.inf)
+    split_max_peaks: int = setting(24, 2, math.inf)
+    split_max_pairs: int = setting(200, 0, math.inf)
+    split_max_pair_m: float = setting(1.5, 0.0, math.inf)
+    part_min_fraction: float = setting(0.2, 0.0, 0.5)
     part_max_bottom_m: float = 0.5
-    predicted_radius_m: float = 0.3
-    predicted_part_min_points: int = 3
-    predicted_part_max_bottom_m: float = 1.0
-    predicted_min_extent_m: float = 0.7
-    min_points: int = 1
-    reliable_points: int = 10
+    # Tracker predictions within this distance of a cluster count as inside it; a cluster holding
+    # two or more, and at least as many as its height peaks gave parts, is split by the nearest
+    # prediction (a hand held out beside the head passes for a second head). Such a part needs only
+    # predicted_part_min_points points and one below predicted_part_max_bottom_m: a player hidden
+    # behind his partner shows a few points of his head and shoulders. The cluster must reach
+    # predicted_min_extent_m along the line through the predictions: one body is about 0.5 m across,
+    # and two tracks on one player would otherwise keep splitting him between them.
+    predicted_radius_m: float = setting(0.3, 0.0, 5.0)
+    predicted_part_min_points: int = setting(3, 1, math.inf)
+    predicted_part_max_bottom_m: float = setting(1.0, 0.0, math.inf)
+    predicted_min_extent_m: float = setting(0.7, 0.0, math.inf)
+    # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
+    # reliable_points or more: a far player's few returns may all be below the chest; the low bound
+    # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
+    # than max_length_m along it (unsynchronised sensors see a runner up to 0.9 m apart in a frame);
+    # long and thin (a crossbar, a net's edge). A keeper in his goal, below the near sensor's
+    # view, shows 2-6 points; a 2-point cluster's confidence (at most 0.28) only lets it extend a
+    # track. Four VLP-16 round a pitch see most players with 1-4 points: configs/pipeline/sparse.yaml
+    # takes single points and weighs them (confidence at most 0.39 for one, 0.63 for two).
+    min_points: int = setting(2, 1, math.inf)
+    reliable_points: int = setting(10, 0, math.inf)
     min_top_m: float = 0.5
     max_top_m: float = 2.4
-    max_width_m: float = 1.4
-    max_length_m: float = 2.5
-    thin_min_length_m: float = 1.0
-    thin_max_width_m: float = 0.15
-    confidence_points: float = 2.0
+    max_width_m: float = setting(1.4, 0.0, math.inf)
+    max_length_m: float = setting(2.5, 0.0, math.inf)
+    thin_min_length_m: float = setting(1.0, 0.0, math.inf)
+    thin_max_width_m: float = setting(0.15, 0.0, math.inf)
+    # Confidence = (1 - exp(-points / confidence_points)) x height score x footprint score, in [0, 1].
+    confidence_points: float = setting(6.0, 0.001, math.inf)
+
 
     def __post_init__(self):
-        self.check("DetectorConfig")
-
-    def check(self, source: str) -> None:
-        """Raise ConfigError naming `source` and the key for a value out of its range."""
-        for key, (lo, hi) in _BOUNDS.items():
-            v = getattr(self, key)
-            if not lo <= v <= hi:
-                raise ConfigError(f"{source}: detector.{key}: expected a value in [{lo:g}, {hi:g}], got {v:g}")
+        check_bounds(self, "detector")
         if self.z_min_m >= self.z_max_m:
-            raise ConfigError(f"{source}: detector.z_max_m: must be above z_min_m ({self.z_min_m:g}), "
-                             f"got {self.z_max_m:g}")
-
-    @classmethod
-    def from_dict(cls, d: dict | None, source: str = "detector config") -> DetectorConfig:
-        """A config from a mapping of overrides (the `detector` section of a pipeline YAML)."""
-        if d is None:
-            return cls()
-        if not isinstance(d, dict):
-            raise ConfigError(f"{source}: detector: expected a mapping, got {type(d).__name__}")
-        fields = {f.name: f.default for f in dataclasses.fields(cls)}
-        values = {}
-        for key, v in d.items():
-            if key not in fields:
-                close = difflib.get_close_matches(str(key), list(fields), n=1)
-                hint = f"did you mean '{close[0]}'?" if close else "see configs/pipeline/detector.yaml"
-                raise ConfigError(f"{source}: detector.{key}: unknown key ({hint})")
-            kind = type(fields[key])
-            if kind is bool:
-                ok, what = isinstance(v, bool), "true or false"
-            elif kind is int:
-                ok, what = isinstance(v, int) and not isinstance(v, bool), "an integer"
-            else:
-                ok, what = isinstance(v, (int, float)) and not isinstance(v, bool), "a number"
-                if ok and not math.isfinite(v):  # YAML's .nan and .inf: NaN fails no range check
-                    ok, what = False, "a finite number"
-            if not ok:
-                raise ConfigError(f"{source}: detector.{key}: expected {what}, got {v!r}")
-            values[key] = float(v) if kind is float else v
-        try:
-            return cls(**{**fields, **values})
-        except ValueError as e:
-            raise ConfigError(str(e).replace("DetectorConfig:", f"{source}:", 1)) from None
+            raise ValueError(f"z_max_m: must be above z_min_m ({self.z_min_m:g}), got {self.z_max_m:g}")
 
 
 _INF = float("inf")
-_BOUNDS = {  # keys whose values must lie in [lo, hi]; the others may be any number
-    "background_margin_m": (0.0, _INF), "background_adopt_s": (0.0, _INF), "background_sky_s": (0.0, _INF),
-    "background_columns": (0, 1 << 20), "background_bin_deg": (0.01, 10.0), "cell_m": (0.01, 1.0),
-    "background_warmup_s": (0.0, _INF), "background_flicker_tau_s": (0.01, _INF), "background_flicker_max": (0.0, _INF),
-    "motion_far_share": (0.0, 1.0), "motion_sweeps": (1, _INF), "ground_cell_m": (0.05, 100.0), "ground_raise_m": (0.0, _INF),
-    "link_m": (0.0, 2.0), "peak_radius_m": (0.01, 2.0), "peak_min_z_m": (0.0, _INF), "peak_min_sep_m": (0.0, _INF),
-    "peak_min_dip_m": (0.0, _INF), "head_radius_m": (0.01, 1.0), "split_min_points": (0, _INF),
-    "split_max_peaks": (2, _INF), "split_max_pairs": (0, _INF), "split_max_pair_m": (0.0, _INF),
-    "part_min_fraction": (0.0, 0.5), "predicted_radius_m": (0.0, 5.0),
-    "predicted_part_min_points": (1, _INF), "predicted_part_max_bottom_m": (0.0, _INF),
-    "predicted_min_extent_m": (0.0, _INF), "min_points": (1, _INF),
-    "reliable_points": (0, _INF), "max_width_m": (0.0, _INF), "max_length_m": (0.0, _INF),
-    "thin_min_length_m": (0.0, _INF), "thin_max_width_m": (0.0, _INF), "confidence_points": (1e-3, _INF),
-}
 
 
 @dataclass(frozen=True)

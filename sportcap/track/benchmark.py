@@ -18,18 +18,20 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Case:
-    """A benchmark case: a simulator scenario on a venue, seen by a rig, with so many people."""
+    """A benchmark case: a simulator scenario on a venue, seen by a rig, with so many people; config:
+    the pipeline config the rig needs (configs/pipeline/<config>.yaml; None: the default)."""
 
     scenario: str
     venue: str
     rig: str
     players: int
+    config: str | None = None
 
 
 _FOOTBALL, _COURT = ("football", "football-4x-os1-128"), ("basketball", "basketball-2x-os1-64")
 CASES = {
     "open": Case("open", *_FOOTBALL, 25),
-    "open-4x-vlp16": Case("open", "football", "football-4x-vlp16", 25),
+    "open-4x-vlp16": Case("open", "football", "football-4x-vlp16", 25, "sparse"),
     "open-8x-os1-128": Case("open", "football", "football-8x-os1-128", 25),
     "corner": Case("corner", *_FOOTBALL, 22),
     "free-kick": Case("free-kick", *_FOOTBALL, 25),
@@ -122,22 +124,23 @@ def score(folder: Path, venue: str, ts, ids, pos) -> dict:
 def bench_tracking(workdir, seeds=(101, 102), cases=("open", "corner", "basketball"), duration_s: float = 60.0,
                    players: int | None = None, config: str | None = None) -> list[dict]:
     """Rows of scores per case, seed and tracker (see the module docstring), printed as a table;
-    config: the pipeline config whose detector and tracker run (default: default)."""
+    config: the pipeline config whose detector and tracker run (default: each case's own, see Case)."""
     import torch
 
     from sportcap.pipeline import PipelineConfig
     from sportcap.track.causes import CAUSES
 
     torch.set_num_threads(1)
-    cfg = PipelineConfig.load(config)
-    print(f"pipeline config {config or 'default'}")
     rows = []
     for name in cases:
         case = CASES[name]
+        cfg = PipelineConfig.load(config or case.config)
+        print(f"{name}: pipeline config {config or case.config or 'default'}", flush=True)
         for seed in seeds:
             folder = session(workdir, name, seed, duration_s, players)
             for tracker, (ts, ids, pos, seconds) in track_session(folder, case.venue, cfg).items():
-                rows.append({"case": name, "seed": seed, "tracker": tracker, **score(folder, case.venue, ts, ids, pos),
+                rows.append({"case": name, "seed": seed, "tracker": tracker, "config": config or case.config or "default",
+                             **score(folder, case.venue, ts, ids, pos),
                              "frames_per_s": len(ts) / seconds})
     print(f"{'case':16s} {'seed':>5s} {'tracker':9s} {'MOTA':>6s} {'IDF1':>6s} {'HOTA':>6s} {'DetA':>6s} {'AssA':>6s} "
           f"{'IDs':>5s} {'(contact occl. zone other)':>27s} {'FP':>6s} {'FN':>6s} {'fps':>6s}")

@@ -18,13 +18,12 @@ it tells apart players in contact whom position alone cannot. So is each detecti
 Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
 frame's stamp. Lost (coasting)
 tracks are reported too, with state "lost", while they have gone without a detection for at most
-`report_lost_s` (default 0: never). Tentative tracks are never reported. Each state names its
+`report_lost_s` (0: never). Tentative tracks are never reported. Each state names its
 detection and the fragments cut off its player (`clusters`): their points are his.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -32,7 +31,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.errors import ConfigError
+from sportcap.config import check_bounds, setting
 from sportcap.records import Detections
 from sportcap.track import kalman
 
@@ -71,110 +70,111 @@ class TrackState:
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Tracker settings; see configs/pipeline/tracker.yaml for what each one means."""
+    """Tracker settings: the `tracker` section of a pipeline config (sportcap.config's from_mapping
+    checks a YAML's overrides against these fields and their bounds). Metres, seconds, venue frame."""
 
-    high_thresh: float = 0.3
-    low_thresh: float = 0.1
-    confidence_weight: float = 3.0
-    chi2_gate: float = 11.83
-    gate_m: float = 2.5
-    lost_gate_growth_mps: float = 4.0
-    lost_gate_max_m: float = 10.0
-    min_hits: int = 3
-    confirm_window: int = 4
-    max_lost_s: float = 2.0
-    lost_low_s: float = 1.0
-    accel_sigma_mps2: float = 5.0
-    meas_sigma_m: float = 0.12
-    meas_ref_points: float = 5.0
-    init_velocity_sigma_mps: float = 5.0
-    height_sigma_m: float = 0.1
-    height_rate_sigma: float = 0.05
-    height_chi2_cap: float = 9.0
-    intensity_sigma: float = 0.1
-    intensity_chi2_cap: float = 9.0
-    intensity_smoothing: float = 0.1
-    appearance_min_sep_m: float = 1.0
-    duplicate_min_dt_s: float = 0.03
-    birth_min_sep_m: float = 0.55
-    size_smoothing: float = 0.3
+    # Detection confidence: >= high_thresh can start, extend and re-find tracks; [low_thresh, high_thresh)
+    # only extends tracks matched in the previous frame or lost for at most lost_low_s (a sparse
+    # rig, four VLP-16 round a pitch, sees most players with 1-4 points, some frames none:
+    # configs/pipeline/sparse.yaml lowers high_thresh for it); below is ignored. Confirmed and lost tracks
+    # take both kinds in one assignment (not ByteTrack's cascade of passes), whose cost adds
+    # confidence_weight x -ln(confidence): a track must not lose its own detection, a point short of
+    # high_thresh, to a neighbour that takes it for the high-confidence one between them, nor a
+    # runner's lost track his reappearing detection to the active track of the player he passed.
+    high_thresh: float = setting(0.5, 0.0, 1.0)
+    low_thresh: float = setting(0.1, 0.0, 1.0)
+    confidence_weight: float = setting(3.0, 0.0, math.inf)
+    # Gates: squared Mahalanobis distance on x, y with the innovation covariance (11.83 = 99.73%
+    # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
+    # accelerates hard, cost identities), and a hard distance gate that widens by
+    # lost_gate_growth_mps per second a track has coasted (a hidden player may stop or turn), up to
+    # lost_gate_max_m.
+    chi2_gate: float = setting(11.83, 0.001, math.inf)
+    gate_m: float = setting(2.5, 0.001, math.inf)
+    lost_gate_growth_mps: float = setting(4.0, 0.0, math.inf)
+    lost_gate_max_m: float = setting(10.0, 0.001, math.inf)
+    # Life cycle: a new track is confirmed after min_hits matched frames within its first
+    # confirm_window frames and deleted as soon as that is out of reach (confirm_window = min_hits:
+    # deleted on its first miss). A confirmed track that misses a frame is lost; it coasts and can
+    # be re-found while it has gone no more than max_lost_s without a detection.
+    min_hits: int = setting(3, 1, 1000)
+    confirm_window: int = setting(4, 1, 1000)
+    max_lost_s: float = setting(2.0, 0.0, math.inf)
+    lost_low_s: float = setting(1.0, 0.0, math.inf)
+    # Motion and measurement model: white acceleration (players accelerate at 4-6 m/s^2; at 4 the
+    # filter lags behind hard accelerations enough to lose some), cluster
+    # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
+    # 1/sqrt(n)), velocity unknown at birth.
+    accel_sigma_mps2: float = setting(5.0, 0.001, math.inf)
+    meas_sigma_m: float = setting(0.12, 0.0001, math.inf)
+    meas_ref_points: float = setting(5.0, 1.0, math.inf)
+    init_velocity_sigma_mps: float = setting(5.0, 0.001, math.inf)
+    # Height (top of the cluster, a player's stature): measurement noise at meas_ref_points points
+    # or more (larger for sparser clusters, whose head may fall between scan lines) and a slow
+    # random-walk rate (m per sqrt(s)). Its negative log-likelihood is added to the association
+    # cost, the squared standardised difference capped at height_chi2_cap (a jump, a crouch, a
+    # missing head): players in contact differ in height more often than in position.
+    height_sigma_m: float = setting(0.1, 0.0001, math.inf)
+    height_rate_sigma: float = setting(0.05, 0.0, math.inf)
+    height_chi2_cap: float = setting(9.0, 0.0, math.inf)
+    # Kit and skin: each track's log median intensity (reflectivity), learned slowly (exponential
+    # smoothing intensity_smoothing) from detections of its own, not while a track within
+    # appearance_min_sep_m of it has none in the frame (a cluster of two players in contact mixes
+    # their kits). The squared difference over its spread plus intensity_sigma^2, capped at
+    # intensity_chi2_cap, is added to the cost: opponents in contact wear different kits.
+    intensity_sigma: float = setting(0.1, 0.0001, math.inf)
+    intensity_chi2_cap: float = setting(9.0, 0.0, math.inf)
+    intensity_smoothing: float = setting(0.1, 0.001, 1.0)
+    appearance_min_sep_m: float = setting(1.0, 0.0, math.inf)
+    # A runner seen by two sensors far apart in time can give two clusters up to a metre apart: an
+    # unmatched detection inside the gates of a track matched in the frame, seen at least this much
+    # earlier or later than that track's detection, starts no new track.
+    duplicate_min_dt_s: float = setting(0.03, 0.0, math.inf)
+    # A detection closer than this to the detection of a confirmed or lost track matched in the
+    # frame is a fragment of that player (an arm held out or raised, a leg mid-stride, cut off by
+    # the head-peak split): it starts no track and feeds no tentative one. Over corner seeds
+    # 101-103 and open play seed 102, 134 of 137 such would-be births within 0.55 m had the same
+    # nearest player as their neighbour; a new player beside a tracked one waits until they are
+    # this far apart.
+    birth_min_sep_m: float = setting(0.55, 0.0, math.inf)
+    # Weight of a new detection in the exponentially smoothed size.
+    size_smoothing: float = setting(0.3, 0.001, 1.0)
+    # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last
+    # detection, so it does not keep the velocity it had before the gap.
     oc_reupdate: bool = True
-    report_lost_s: float = 0.7
+    # Also report lost tracks (state "lost", predicted position) for this long without a detection
+    # (a sparse rig misses a far player in one frame in eight); 0 reports only tracks matched in the
+    # frame.
+    report_lost_s: float = setting(0.7, 0.0, math.inf)
+    # The offline pass (sportcap.track.offline; `sportcap process --offline`): the output held
+    # offline_lag_s back; a spell of contact between two tracks exchanges their identities when
+    # their looks (median log intensity, sigma offline_intensity_sigma, and top, sigma
+    # offline_height_sigma_m, over offline_window_s each side, from uncrowded frames) fit each
+    # other's better than their own by offline_margin (chi-square); a track that ended continues as
+    # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
+    # gap, that looks like it.
     offline: bool = False
-    offline_lag_s: float = 12.0
-    offline_window_s: float = 3.0
-    offline_contact_m: float = 1.0
-    offline_margin: float = 6.0
-    offline_intensity_sigma: float = 0.08
-    offline_height_sigma_m: float = 0.1
-    offline_link_max_s: float = 4.0
-    offline_link_speed_mps: float = 7.0
+    offline_lag_s: float = setting(12.0, 0.001, math.inf)
+    offline_window_s: float = setting(3.0, 0.001, math.inf)
+    offline_contact_m: float = setting(1.0, 0.001, math.inf)
+    offline_margin: float = setting(6.0, 0.0, math.inf)
+    offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
+    offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
+    offline_link_max_s: float = setting(4.0, 0.0, math.inf)
+    offline_link_speed_mps: float = setting(7.0, 0.0, math.inf)
+
 
     def __post_init__(self):
+        check_bounds(self, "tracker")
         for key, ok, what in (
-            ("high_thresh", 0 <= self.high_thresh <= 1, "must lie in [0, 1]"),
-            ("low_thresh", 0 <= self.low_thresh <= self.high_thresh, "must lie in [0, high_thresh]"),
-            ("confidence_weight", self.confidence_weight >= 0, "must be >= 0"),
-            ("chi2_gate", self.chi2_gate > 0, "must be positive"),
-            ("gate_m", self.gate_m > 0, "must be positive"),
-            ("lost_gate_growth_mps", self.lost_gate_growth_mps >= 0, "must be >= 0"),
-            ("lost_gate_max_m", self.lost_gate_max_m >= self.gate_m, "must be >= gate_m"),
-            ("min_hits", self.min_hits >= 1, "must be >= 1"),
-            ("confirm_window", self.confirm_window >= self.min_hits, "must be >= min_hits"),
-            ("max_lost_s", self.max_lost_s >= 0, "must be >= 0"),
-            ("lost_low_s", self.lost_low_s >= 0, "must be >= 0"),
-            ("accel_sigma_mps2", self.accel_sigma_mps2 > 0, "must be positive"),
-            ("meas_sigma_m", self.meas_sigma_m > 0, "must be positive"),
-            ("meas_ref_points", self.meas_ref_points >= 1, "must be >= 1"),
-            ("init_velocity_sigma_mps", self.init_velocity_sigma_mps > 0, "must be positive"),
-            ("height_sigma_m", self.height_sigma_m > 0, "must be positive"),
-            ("height_rate_sigma", self.height_rate_sigma >= 0, "must be >= 0"),
-            ("height_chi2_cap", self.height_chi2_cap >= 0, "must be >= 0"),
-            ("intensity_sigma", self.intensity_sigma > 0, "must be positive"),
-            ("intensity_chi2_cap", self.intensity_chi2_cap >= 0, "must be >= 0"),
-            ("intensity_smoothing", 0 < self.intensity_smoothing <= 1, "must lie in (0, 1]"),
-            ("appearance_min_sep_m", self.appearance_min_sep_m >= 0, "must be >= 0"),
-            ("duplicate_min_dt_s", self.duplicate_min_dt_s >= 0, "must be >= 0"),
-            ("birth_min_sep_m", self.birth_min_sep_m >= 0, "must be >= 0"),
-            ("size_smoothing", 0 < self.size_smoothing <= 1, "must lie in (0, 1]"),
-            ("report_lost_s", self.report_lost_s >= 0, "must be >= 0"),
-            ("offline_window_s", self.offline_window_s > 0, "must be positive"),
-            ("offline_lag_s", self.offline_lag_s >= 2 * self.offline_window_s, "must be >= 2 x offline_window_s"),
-            ("offline_contact_m", self.offline_contact_m > 0, "must be positive"),
-            ("offline_margin", self.offline_margin >= 0, "must be >= 0"),
-            ("offline_intensity_sigma", self.offline_intensity_sigma > 0, "must be positive"),
-            ("offline_height_sigma_m", self.offline_height_sigma_m > 0, "must be positive"),
-            ("offline_link_max_s", self.offline_link_max_s >= 0, "must be >= 0"),
-            ("offline_link_speed_mps", self.offline_link_speed_mps >= 0, "must be >= 0"),
+            ("low_thresh", self.low_thresh <= self.high_thresh, f"must be at most high_thresh ({self.high_thresh:g})"),
+            ("lost_gate_max_m", self.lost_gate_max_m >= self.gate_m, f"must be at least gate_m ({self.gate_m:g})"),
+            ("confirm_window", self.confirm_window >= self.min_hits, f"must be at least min_hits ({self.min_hits})"),
+            ("offline_lag_s", self.offline_lag_s >= 2 * self.offline_window_s,
+             f"must be at least 2 x offline_window_s ({2 * self.offline_window_s:g})"),
         ):
             if not ok:
-                raise ConfigError(f"tracker.{key}: {what}, got {getattr(self, key)!r}")
-
-    @classmethod
-    def from_dict(cls, d: dict, source: str) -> TrackerConfig:
-        """Build from the `tracker` section of a config file; `source` names the file in errors.
-
-        Unknown keys, wrong types (an int is accepted for a float, a bool for nothing else) and
-        out-of-range values raise ConfigError("{source}: tracker.{key}: ...").
-        """
-        if not isinstance(d, dict):
-            raise ConfigError(f"{source}: tracker: expected a mapping, got {type(d).__name__}")
-        types = {f.name: f.type for f in dataclasses.fields(cls)}
-        for key, value in d.items():
-            if key not in types:
-                raise ConfigError(f"{source}: tracker.{key}: unknown key (known: {', '.join(types)})")
-            want = types[key]
-            ok = (isinstance(value, bool) if want == "bool" else
-                  isinstance(value, int) and not isinstance(value, bool) if want == "int" else
-                  isinstance(value, (int, float)) and not isinstance(value, bool))
-            if ok and want == "float" and not math.isfinite(value):  # YAML's .nan and .inf
-                ok, want = False, "a finite float"
-            if not ok:
-                raise ConfigError(f"{source}: tracker.{key}: expected {want}, got {type(value).__name__} {value!r}")
-        try:
-            return cls(**{k: (float(v) if types[k] == "float" else v) for k, v in d.items()})
-        except ValueError as e:
-            raise ConfigError(f"{source}: {e}") from None
+                raise ValueError(f"{key}: {what}, got {getattr(self, key)!r}")
 
 
 @dataclass(eq=False)

@@ -1,0 +1,12 @@
+# sportcap process --config sparse: the default pipeline for a sparse rig, four VLP-16 round a
+# pitch (configs/sensors/football-4x-vlp16.yaml), which sees most players with 1-4 points and some
+# frames none. A single point is a detection, weighed by its count (confidence at most 0.39 for
+# one point, 0.63 for two), and a detection of 0.3 or more starts, extends and re-finds tracks.
+# On a dense rig these settings gain nothing and a static scene's few-point clutter passes for
+# players; docs/tracking.md has the numbers both ways and the commands. Every key not given
+# here is the default's (configs/pipeline/default.yaml).
+detector:
+  min_points: 1
+  confidence_points: 2.0
+tracker:
+  high_thresh: 0.3
