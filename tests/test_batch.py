@@ -29,11 +29,11 @@ TIMINGS = ("seconds", "frames_per_s", "per_stage_ms")
 def logs(tmp_path_factory):
     """Three small simulated basketball sessions, a log cut short (damaged) and a file that is
     no log at all, with a manifest of the five."""
-    from sportcap.cli import _default_rig
+    from sportcap.commands.run import default_rig
 
     root = tmp_path_factory.mktemp("logs")
     for seed, name in enumerate(GOOD, 1):
-        simulate(SimConfig(venue="basketball", sensors=_default_rig("basketball"), scenario="basketball", players=3,
+        simulate(SimConfig(venue="basketball", sensors=default_rig("basketball"), scenario="basketball", players=3,
                            duration_s=1.5, seed=seed, sim_rate_hz=10.0), root / name, progress=False)
     data = (root / "s1" / "session.mcap").read_bytes()
     (root / "cut.mcap").write_bytes(data[: int(len(data) * 0.6)])

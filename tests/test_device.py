@@ -40,13 +40,13 @@ def test_process_and_train_asked_for_cuda_without_one_say_so_in_one_line(tmp_pat
 
 @pytest.mark.skipif(NO_CUDA, reason="needs a CUDA GPU")
 def test_process_on_cuda_gives_the_cpus_results(body, tmp_path, capsys):
-    from sportcap.cli import _default_rig
+    from sportcap.commands.run import default_rig
     from sportcap.export.bodies import read_bodies
     from sportcap.sim.session import SimConfig, simulate
     from sportcap.sparkle import checkpoint
     from sportcap.sparkle.model import ModelConfig, Sparkle
 
-    simulate(SimConfig(venue="basketball", sensors=_default_rig("basketball"), scenario="basketball", players=3,
+    simulate(SimConfig(venue="basketball", sensors=default_rig("basketball"), scenario="basketball", players=3,
                        duration_s=2.0, seed=3, sim_rate_hz=10.0), tmp_path / "s", progress=False)
     torch.manual_seed(0)
     cfg = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)

@@ -17,16 +17,10 @@ from sportcap.errors import InputError
 from sportcap.export import TracksCsvWriter
 from sportcap.export.foxglove_mcap import PLAYERS_TOPIC, FoxgloveWriter, foxglove_layout
 from sportcap.export.motion import TrackMotion
-from sportcap.export.rerun_log import (
-    TEAM_RGB,
-    RerunWriter,
-    StaticBackground,
-    background_cloud,
-    broadcast_eye,
-    pitch_lines,
-    player_label,
-    write_team_recording,
-)
+from sportcap.export.rerun_layout import broadcast_eye
+from sportcap.export.rerun_log import RerunWriter
+from sportcap.export.rerun_teams import TEAM_RGB, player_label, write_team_recording
+from sportcap.export.scene import StaticBackground, background_cloud, pitch_lines
 
 N_FRAMES = 30
 

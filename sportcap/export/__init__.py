@@ -4,7 +4,8 @@
 memory flat however long the session:
 
 - `tables.TracksCsvWriter` (`tracks.csv`) and `tables.MotWriter` (MOTChallenge-3D text);
-- `rerun_log.RerunWriter` (`session.rrd`, with its viewer layout, for the Rerun viewer);
+- `rerun_log.RerunWriter` (`session.rrd`, with its viewer layout, for the Rerun viewer;
+  `rerun_teams` adds its team layer, analytics.rrd);
 - `foxglove_mcap.FoxgloveWriter` (`result.mcap`, foxglove schemas, for Foxglove);
 - `bodies.BodiesWriter` (`bodies.npz`, the captured bodies keyed by track, WorldPose-style).
 
