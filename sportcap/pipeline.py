@@ -1,10 +1,11 @@
 """`sportcap process`: a recorded multi-LiDAR log to tracks, bodies, tables, a rerun recording and a Foxglove MCAP.
 
 ingest (frames) -> detect (player candidates) -> track (identities) -> pose (Sparkle per track,
-sportcap.sparkle.capture, smoothed over time by sportcap.sparkle.smooth) -> export (writers), one
-frame at a time, so memory stays flat however long the log. The pose stage holds frames back
-until their window is complete and the seam after them smoothed (up to two windows), so the
-writers see every frame a little later, in order.
+sportcap.sparkle.capture, smoothed over time by sportcap.sparkle.smooth) -> export (writers) ->
+analytics, one frame at a time through the stages of sportcap.stages (`_stages` lists them), so
+memory stays flat however long the log. The pose stages hold frames back until their window is
+complete and the seam after them smoothed (up to two windows), so the writers see every frame a
+little later, in order.
 """
 
 from __future__ import annotations
@@ -18,26 +19,33 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
+from sportcap import stages
 from sportcap.atomic import ResultSet
-from sportcap.config import check_bounds, display_path, find_config, from_mapping, read_mapping, setting
+from sportcap.config import (
+    check_bounds,
+    display_path,
+    find_config,
+    from_mapping,
+    read_mapping,
+    setting,
+)
 from sportcap.detect import Detector, DetectorConfig
-from sportcap.errors import ConfigError, InputError, OutputError
+from sportcap.errors import ConfigError, InputError
 from sportcap.export.bodies import BodiesWriter
 from sportcap.export.foxglove_mcap import FoxgloveWriter
-from sportcap.export.rerun_log import RerunWriter, StaticBackground, pitch_lines
+from sportcap.export.rerun_log import RerunWriter
+from sportcap.export.scene import StaticBackground, pitch_lines
 from sportcap.export.tables import MotWriter, TracksCsvWriter
 from sportcap.formats import open_log
 from sportcap.ingest import IngestCounts, frames, place
 from sportcap.ingest.read_ahead import ReadAhead
-from sportcap.records import FrameResult
 from sportcap.run_control import CountWarnings, Interrupted, Problems, StopOnSignal
-from sportcap.sparkle.capture import Capture, CaptureConfig, track_points
+from sportcap.sparkle.capture import Capture, CaptureConfig
 from sportcap.sparkle.estimate import cpu_has_bf16
 from sportcap.sparkle.fit import FitConfig
 from sportcap.sparkle.smooth import Smoother
 from sportcap.track import Tracker, TrackerConfig
-from sportcap.track.offline import Stitcher, relabel
+from sportcap.track.offline import Stitcher
 from sportcap.venue import load_venue
 
 DEFAULT_CONFIG = "default"
@@ -157,12 +165,7 @@ class PipelineConfig:
         doc = {} if doc is None else doc
         if not isinstance(doc, dict):
             raise ConfigError(f"{source}: expected a mapping of sections, got {type(doc).__name__}")
-        # detector and tracker check their own sections (bounds between keys included)
-        rest = {k: v for k, v in doc.items() if k not in ("detector", "tracker")}
-        cfg = from_mapping(PipelineConfig, rest, source)
-        return dataclasses.replace(
-            cfg, detector=DetectorConfig.from_dict(doc.get("detector") or {}, source),
-            tracker=TrackerConfig.from_dict(doc.get("tracker") or {}, source))
+        return from_mapping(PipelineConfig, doc, source)
 
     def with_overrides(self, venue: str | None = None, pose: bool | None = None,
                        checkpoint: str | os.PathLike | None = None) -> PipelineConfig:
@@ -173,24 +176,6 @@ class PipelineConfig:
                 cfg.pose, enabled=cfg.pose.enabled if pose is None else pose,
                 checkpoint=str(checkpoint) if checkpoint is not None else cfg.pose.checkpoint))
         return cfg
-
-
-@dataclass
-class Timings:
-    """Seconds spent per stage, summed over frames. ingest: waiting for the next frame; read_ahead:
-    the reading thread's own time, overlapped with the other stages (0 when reading in the main
-    thread)."""
-
-    ingest: float = 0.0
-    detect: float = 0.0
-    track: float = 0.0
-    pose: float = 0.0
-    export: float = 0.0
-    analytics: float = 0.0  # once, after the last frame (the per-frame figure spreads it)
-    read_ahead: float = 0.0
-
-    def per_frame_ms(self, n: int) -> dict[str, float]:
-        return {k: round(v / max(n, 1) * 1000, 3) for k, v in vars(self).items()}
 
 
 def load_pose_model(config: PoseConfig, device: str = "cpu"):
@@ -263,21 +248,9 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
         detector.warm_up(frames(source, poses, on_error=lambda p: None, period_ns=period_ns))
     tracker = Tracker(config.tracker)
     stitcher = Stitcher(config.tracker) if config.tracker.offline else None  # --offline: ids with hindsight
-    t = Timings()
+    t = stages.Timings()
     n = n_points = 0
-    ids: set[int] = set()
     first_stamp = last_stamp = None
-
-    def write(results: list[FrameResult]) -> None:
-        t0 = time.perf_counter()
-        for r in results:
-            ids.update(int(i) for i in r.track_ids)
-            for w in writers:
-                try:
-                    w.write(r)
-                except OSError as e:  # disk full while writing: which file
-                    raise OutputError(f"{w.path}: {e.strerror or e}") from None
-        t.export += time.perf_counter() - t0
 
     with ExitStack() as stack:  # on an error every writer drops its file and the staging folder goes
         stop = stack.enter_context(StopOnSignal())
@@ -293,63 +266,25 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             raise Interrupted(stop.signum)
         stack.enter_context(result.open())
         writers = [stack.enter_context(w) for w in _writers(result, config, venue, poses, capture, body_model)]
+        write = stages.Write(writers)
+        analyse = stages.Analyse(lambda first_ns: _analyse(result, config, analytics, first_ns)) if analytics else None
         rrd = next((w for w in writers if isinstance(w, RerunWriter)), None)
-        background = StaticBackground() if rrd is not None else None  # session.rrd's static scene, once
+        runner = stages.Runner(_stages(detector, tracker, stitcher, capture, smoother, poses, rrd, write, analyse), t)
         bar = stack.enter_context(tqdm(total=source.sweep_count if progress else None, unit="frame", desc="processing",
                                        disable=not progress))
-        t0 = time.perf_counter()
-        for frame in itertools.chain([first], incoming):
+        for frame in runner.timed(itertools.chain([first], incoming)):
             if stop.signum is not None:
                 break
-            t1 = time.perf_counter()
-            _, predicted, _ = tracker.predict(frame.observed_ns) if n else (None, None, None)
-            det = detector.detect(frame, predicted)
-            if background is not None:
-                pts = np.concatenate([s.points for s in frame.scans]) if frame.scans else np.zeros((0, 3), np.float32)
-                if (cloud := background.push(pts, det.moving_index, det.detections.position[:, :2])) is not None:
-                    rrd.write_static(cloud)
-                    background = None
-            t2 = time.perf_counter()
-            tracks = tracker.update(det.detections)
-            t3 = time.perf_counter()
-            fr = _result(frame.index, frame.observed_ns, det, tracks)  # numbered by time slot: a lost chunk leaves a gap
-            points = None
-            if capture is not None:
-                times = np.concatenate([s.time_ns for s in frame.scans])[det.moving_index] if frame.scans else np.zeros(0, np.int64)
-                at = np.array([poses[s.sensor].translation[:2] for s in frame.scans]).reshape(-1, 2)
-                points = track_points(frame.observed_ns, times, det.moving_points, fr.point_track, tracks, at[det.moving_scan])
-            held = [(fr, points)] if stitcher is None else \
-                [relabel(*item, m) for item, m in stitcher.push(frame.observed_ns, tracks, (fr, points))]
-            done = _downstream(held, capture, smoother)
-            t4 = time.perf_counter()
-            write(done)
-            t.ingest += t1 - t0
-            t.detect += t2 - t1
-            t.track += t3 - t2
-            t.pose += t4 - t3
+            runner.push(frame)
             n += 1
             n_points += frame.num_points
             first_stamp = frame.observed_ns if first_stamp is None else first_stamp
             last_stamp = frame.observed_ns
             bar.update(1)
-            t0 = time.perf_counter()
-        t3 = time.perf_counter()
-        held = [relabel(*item, m) for item, m in stitcher.flush()] if stitcher is not None else []
-        done = _downstream(held, capture, smoother)
-        if capture is not None:
-            done += [f for d in capture.flush() for f in smoother.push(d)] + smoother.flush()
-        t.pose += time.perf_counter() - t3
-        write(done)
-        t.read_ahead = reader.busy_s if reader else 0.0
-        if background is not None and (cloud := background.finish()) is not None:  # a log shorter than its wait
-            rrd.write_static(cloud)
-        t0 = time.perf_counter()
-        for w in writers:  # each finished here, so that a write error stops the commit
-            w.close()
-        t.export += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        analysed = _analyse(result, config, analytics, first_stamp) if analytics and ids else None
-        t.analytics = time.perf_counter() - t0
+        runner.flush()  # the frames held back, written; the writers closed; the analytics run
+        t.add("read_ahead", reader.busy_s if reader else 0.0)
+        ids = write.ids
+        analysed = analyse.info if analyse else None
         wall = time.perf_counter() - t_start
         written = [Path(w.path).name for w in writers] + ([OUTPUTS["layout"]] if config.outputs.result_mcap else [])
         written += analysed["outputs"] if analysed else []
@@ -395,7 +330,7 @@ def _analyse(result: ResultSet, config: PipelineConfig, analytics: tuple, first_
 
     info = run(result.staging, *analytics, summary={"venue": config.venue, "first_stamp_ns": first_stamp_ns}, into=result.path)
     if config.outputs.rrd:
-        from sportcap.export.rerun_log import write_team_recording
+        from sportcap.export.rerun_teams import write_team_recording
 
         result.path(OUTPUTS["teams_rrd"])
         write_team_recording(result.staging, result.staging, venue=config.venue)
@@ -418,25 +353,21 @@ def _writers(result: ResultSet, config: PipelineConfig, venue, poses: dict, capt
     return writers
 
 
-def _downstream(held: list, capture, smoother) -> list[FrameResult]:
-    """The frames of (FrameResult, track points) pairs through body capture (when on)."""
-    if capture is None:
-        return [fr for fr, _ in held]
-    return [f for fr, points in held for d in capture.push(fr, points) for f in smoother.push(d)]
-
-
-def _result(frame: int, stamp_ns: int, det, tracks) -> FrameResult:
-    """The frame's exported view: moving points tagged with the track their cluster fed (or was
-    cut off)."""
-    point_track = np.full(len(det.point_cluster), -1, dtype=np.int32)
-    for t in tracks:
-        point_track[np.isin(det.point_cluster, t.clusters)] = t.track_id
-    k = len(tracks)
-    arr = lambda f, shape: np.array([f(t) for t in tracks], dtype=np.float64).reshape(shape)  # noqa: E731
-    return FrameResult(
-        frame=frame, stamp_ns=int(stamp_ns), moving_points=det.moving_points, point_track=point_track,
-        track_ids=np.array([t.track_id for t in tracks], dtype=np.int64),
-        position=arr(lambda t: t.position, (k, 3)), velocity=arr(lambda t: t.velocity, (k, 2)),
-        size=arr(lambda t: t.size, (k, 3)), n_points=np.array([t.n_points for t in tracks], dtype=np.int64),
-        confidence=arr(lambda t: t.confidence, (k,)),
-    )
+def _stages(detector, tracker, stitcher, capture, smoother, poses: dict, rrd, write, analyse) -> list:
+    """The stages a frame goes through, in order (sportcap.stages): the stitcher (--offline), body
+    capture with its smoother, session.rrd's writer (for its static background) and the analytics
+    stage are None where they are off; `write` writes every output."""
+    chain = [stages.Detect(detector, tracker)]
+    if rrd is not None:  # session.rrd's static scene, once
+        chain.append(stages.Background(rrd, StaticBackground()))
+    chain += [stages.Track(tracker), stages.Results(poses if capture is not None else None)]
+    if stitcher is not None:
+        chain.append(stages.Stitch(stitcher))
+    if capture is not None:
+        chain += [stages.Capture(capture), stages.Smooth(smoother)]
+    else:  # no body capture: the result as the tracker left it
+        chain.append(stages.Each("pose", lambda item: item.result))
+    chain.append(write)
+    if analyse is not None:
+        chain.append(analyse)
+    return chain

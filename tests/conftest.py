@@ -39,6 +39,19 @@ def load_tool(name: str):
 
 
 @pytest.fixture(scope="session")
+def tiny_checkpoint(body, tmp_path_factory):
+    """A random-weight Sparkle with an 8-frame window: the pipeline's plumbing, not the bodies."""
+    import torch
+
+    from sportcap.sparkle import checkpoint
+    from sportcap.sparkle.model import ModelConfig, Sparkle
+
+    torch.manual_seed(0)
+    cfg = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)
+    return checkpoint.write(tmp_path_factory.mktemp("ckpt") / "tiny.pt", Sparkle(cfg, body.data), meta={"window": 8})
+
+
+@pytest.fixture(scope="session")
 def tiny_session(tmp_path_factory):
     """tools/fuzz_logs.py's session, simulated once: 2 s of basketball, 4 players, two VLP-16
     (20 frames of about 50k points; session.mcap and gt.npz)."""

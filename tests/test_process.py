@@ -13,8 +13,6 @@ from sportcap.formats.lidar_mcap import LidarMcapWriter
 from sportcap.ingest import group
 from sportcap.records import SensorFrame, SensorPose
 from sportcap.sim.session import SimConfig, simulate
-from sportcap.sparkle import checkpoint
-from sportcap.sparkle.model import ModelConfig, Sparkle
 
 
 @pytest.fixture(scope="module")
@@ -24,16 +22,6 @@ def session(tmp_path_factory):
     # session starts with its kick-off formation standing still for 1-2 s)
     simulate(SimConfig(players=6, duration_s=3.0, seed=21, scenario="fifa-drill"), out, progress=False)
     return out
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(body, tmp_path_factory):
-    """A random-weight Sparkle (the trained one is not needed to test the plumbing)."""
-    import torch
-
-    torch.manual_seed(0)
-    cfg = ModelConfig(point_width=32, gru_width=32, local_width=16, anchor_width=32, heads=2, solver_width=32)
-    return checkpoint.write(tmp_path_factory.mktemp("ckpt") / "tiny.pt", Sparkle(cfg, body.data), meta={"window": 8})
 
 
 def _process(log, out, *extra):
@@ -267,14 +255,14 @@ def test_a_tracks_fragments_are_its_points():
     of its detection and of the fragments cut off its player, and a coasting track none."""
     from types import SimpleNamespace
 
-    from sportcap.pipeline import _result
+    from sportcap.stages import frame_result
 
     det = SimpleNamespace(point_cluster=np.array([0, 1, -1, 2, 1], np.int32), moving_points=np.zeros((5, 3), np.float32))
     mine = SimpleNamespace(track_id=4, clusters=(1, 2), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
                            n_points=3, confidence=0.9)
     coasting = SimpleNamespace(track_id=5, clusters=(), position=np.zeros(3), velocity=np.zeros(2), size=np.ones(3),
                                n_points=0, confidence=0.5)
-    assert _result(0, 0, det, [mine, coasting]).point_track.tolist() == [-1, 4, -1, 4, 4]
+    assert frame_result(0, 0, det, [mine, coasting]).point_track.tolist() == [-1, 4, -1, 4, 4]
 
 
 def test_bf16_on_a_cpu_without_bfloat16_instructions_is_warned_about(session, tiny_checkpoint, tmp_path, monkeypatch):

@@ -481,7 +481,7 @@ def test_damage_is_reported_as_problems_and_marks_the_result(log, tmp_path, caps
 
 
 def test_the_command_line_gives_one_line_for_refusals_and_a_traceback_for_bugs(log, tmp_path, monkeypatch, capsys):
-    import sportcap.pipeline as P
+    import sportcap.stages as P
 
     rc, _, err = process(capsys, tmp_path / "missing.mcap", tmp_path / "o")
     assert rc == 1 and err == f"sportcap: {tmp_path / 'missing.mcap'}: no such file or folder\n"
@@ -489,7 +489,7 @@ def test_the_command_line_gives_one_line_for_refusals_and_a_traceback_for_bugs(l
     def bug(*a, **kw):
         raise ValueError("a programming error, not bad input")
 
-    monkeypatch.setattr(P, "_result", bug)
+    monkeypatch.setattr(P, "frame_result", bug)
     with pytest.raises(ValueError, match="a programming error"):
         main(["process", str(log), "--out", str(tmp_path / "o"), "--no-pose", "--quiet"])
     assert not (tmp_path / "o").exists()  # the staging folder went, and the folder it was in
@@ -497,6 +497,6 @@ def test_the_command_line_gives_one_line_for_refusals_and_a_traceback_for_bugs(l
     def full(*a, **kw):
         raise OSError(errno.ENOSPC, NO_SPACE, str(tmp_path / "x"))
 
-    monkeypatch.setattr(P, "_result", full)
+    monkeypatch.setattr(P, "frame_result", full)
     rc, _, err = process(capsys, log, tmp_path / "o")
     assert rc == 1 and err == f"sportcap: {tmp_path / 'x'}: {NO_SPACE}\n"

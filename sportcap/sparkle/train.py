@@ -26,7 +26,7 @@ import torch
 
 from sportcap.atomic import atomic_path
 from sportcap.body.model import BodyModel, load_body_model
-from sportcap.config import Choice, ListOf, Number, Optional, display_path, load_yaml
+from sportcap.config import Choice, ListOf, Number, Optional, display_path, find_config, load_yaml
 from sportcap.errors import ConfigError, InputError
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
@@ -75,7 +75,9 @@ class TrainConfig:
     @staticmethod
     def load(path: str | os.PathLike, overrides: tuple[tuple[str, str], ...] = ()) -> "TrainConfig":
         """The config at path, with dotted-key overrides (("model.heads", "8"), ...; YAML values) applied
-        before validation, so a bad override is named like a bad key in the file."""
+        before validation, so a bad override is named like a bad key in the file. A bare name
+        (cpu, paper, direct) is the shipped configs/model/<name>.yaml."""
+        path = find_config("model", path)
         c = load_yaml(path, SCHEMA, overrides)
         cls = ModelConfig if c["kind"] == "sparkle" else BaselineConfig
         try:
