@@ -60,7 +60,7 @@ def in_use_bytes() -> int | None:
     return m.uordblks + m.hblkhd
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _libc_function(name: str, argtypes: tuple, restype):
     """The C library's function `name`, typed; None where the library or the function is missing.
     Looked up once: find_library runs ldconfig, and in_use_bytes is sampled once a second."""

@@ -15,7 +15,12 @@ from pathlib import Path
 def run_demo(out: Path, players: int = 25, duration_s: float = 20.0, seed: int = 0) -> int:
     from sportcap import evaluate
     from sportcap.atomic import atomic_path
-    from sportcap.evaluate.pose import evaluate_pose, format_table, read_ground_truth, sensor_positions
+    from sportcap.evaluate.pose import (
+        evaluate_pose,
+        format_table,
+        read_ground_truth,
+        sensor_positions,
+    )
     from sportcap.export.bodies import read_bodies
     from sportcap.pipeline import PipelineConfig, process
     from sportcap.sim.session import SimConfig, simulate

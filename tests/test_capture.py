@@ -226,7 +226,7 @@ def test_a_view_aligned_model_turns_with_the_scene(model, aligned):
 
 def test_a_track_without_points_in_its_window_is_nan(model):
     frames = list(_frames())
-    for r, p in frames[:10]:  # track 2 is reported from frame 5 but no sensor saw it before frame 10
+    for _, p in frames[:10]:  # track 2 is reported from frame 5 but no sensor saw it before frame 10
         p.pop(2, None)
     for blend in (False, True):
         out, _, _ = _run(model, CaptureConfig(window=8, blend=blend), frames)

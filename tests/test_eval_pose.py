@@ -257,7 +257,7 @@ def test_frames_a_track_spends_on_another_player_are_broken_down_apart(truth, tm
     pred = _bodies(tmp_path / "pred", gt)
     with np.load(pred / "bodies.npz") as f:
         arrays = dict(f)
-    for name, a in arrays.items():
+    for a in arrays.values():
         if a.ndim >= 2 and a.shape[1] == T:
             a[[0, 1], 14:] = a[[1, 0], 14:]
     with open(pred / "bodies.npz", "wb") as f:

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from sportcap.evaluate import TrackFormatError, TrackSet, align, evaluate, main_eval, read, summary_json, write_report
+from sportcap.evaluate import (
+    TrackFormatError,
+    TrackSet,
+    align,
+    evaluate,
+    main_eval,
+    read,
+    summary_json,
+    write_report,
+)
 from sportcap.evaluate.hota import ALPHAS
 
 torch.set_num_threads(1)

@@ -144,8 +144,8 @@ def test_spine_and_head_order_in_reference():
 def _write_bvh_copy(src: Path, dst: Path, edit) -> Path:
     """Copy a BVH with its MOTION rows (list of lists of str) passed through edit(rows)."""
     lines = src.read_text().splitlines()
-    k = next(i for i, l in enumerate(lines) if l.strip().startswith("Frame Time"))
-    rows = edit([l.split() for l in lines[k + 1:] if l.strip()])
+    k = next(i for i, ln in enumerate(lines) if ln.strip().startswith("Frame Time"))
+    rows = edit([ln.split() for ln in lines[k + 1:] if ln.strip()])
     lines[k - 1] = f"Frames: {len(rows)}"
     dst.write_text("\n".join(lines[:k + 1] + [" ".join(r) for r in rows]) + "\n")
     return dst
@@ -173,7 +173,7 @@ def test_reference_frame_gives_identity(tmp_path):
 
     # CC files without a T-pose frame use the CC bind T-pose, which is 007_03's frame 0.
     tpose = (DATA / "bvh_iclone_cc/007_03.bvh").read_text().splitlines()
-    tpose = tpose[next(i for i, l in enumerate(tpose) if l.startswith("Frame Time")) + 1].split()
+    tpose = tpose[next(i for i, ln in enumerate(tpose) if ln.startswith("Frame Time")) + 1].split()
 
     def cc_tpose(rows):
         rows[3] = tpose
@@ -193,7 +193,7 @@ def test_reference_frame_gives_identity(tmp_path):
     ident += [1, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0]
     assert len(ident) == n
     text = (DATA / "deepmimic/cmu01-09/02/02_01.txt").read_text()
-    first = next(l for l in text.splitlines() if l.lstrip().startswith("[ "))
+    first = next(ln for ln in text.splitlines() if ln.lstrip().startswith("[ "))
     (dm_dir / "ident.txt").write_text(text.replace(first, "[" + ", ".join(map(str, ident)) + "],", 1))
     assert_is_ref(load_source(dm_dir / "ident.txt"), 0)
 

@@ -602,7 +602,7 @@ def test_driver_clouds_in_ros_bags(kind, tmp_path):
     by_sensor = {}
     for f in frames:
         by_sensor.setdefault(f.sensor, []).append(f)
-    for topic, (frame_id, fields, step, h, w, invalid) in CLOUDS.items():
+    for topic, (frame_id, _fields, _step, h, w, invalid) in CLOUDS.items():
         for k, (f, rec) in enumerate(zip(by_sensor[frame_id], records[topic])):
             keep = rec[invalid:]
             assert len(f.points) == len(keep) == h * w - invalid

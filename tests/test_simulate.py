@@ -58,7 +58,7 @@ def test_stock_mcap_readers_decode_pointcloud2_and_tf(session):
     with open(out / "session.mcap", "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         topics = [f"/lidar/{s}/points" for s in ("os1_west", "os1_north", "os1_east", "os1_south")]
-        for schema, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+        for schema, channel, _message, decoded in reader.iter_decoded_messages(topics=topics):
             if channel.topic.endswith("/points"):
                 assert schema.name == "sensor_msgs/msg/PointCloud2"
                 sensor = channel.topic.split("/")[2]

@@ -5,7 +5,15 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, posed_joints
 from sportcap.body.model import load_body_model
 from sportcap.sim.samples import PersonWindows, SampleConfig
-from sportcap.sparkle.model import ModelConfig, Sparkle, centre_frames, losses, parameter_count, rotation_targets, total_loss
+from sportcap.sparkle.model import (
+    ModelConfig,
+    Sparkle,
+    centre_frames,
+    losses,
+    parameter_count,
+    rotation_targets,
+    total_loss,
+)
 
 
 def _batch(n=2, window=3):

@@ -31,7 +31,15 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from sportcap.body.model import load_body_model
-from sportcap.evaluate.pose import HEADLINE_M, evaluate_pose, interpolation, lerp, read_ground_truth, sensor_positions, slerp_rotvecs
+from sportcap.evaluate.pose import (
+    HEADLINE_M,
+    evaluate_pose,
+    interpolation,
+    lerp,
+    read_ground_truth,
+    sensor_positions,
+    slerp_rotvecs,
+)
 from sportcap.export.bodies import read_bodies
 
 ROWS = ("as captured", "true shape", "true heading", "true global orientation", "true local rotations", "all true rotations",

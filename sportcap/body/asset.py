@@ -67,7 +67,7 @@ class BodyModelData:
     sparkle: SparkleStructure | None = None
     meta: dict = field(default_factory=dict)
 
-    def with_sparkle(self, sparkle: SparkleStructure, **meta) -> "BodyModelData":
+    def with_sparkle(self, sparkle: SparkleStructure, **meta) -> BodyModelData:
         return replace(self, sparkle=sparkle, meta={**self.meta, **meta})
 
 

@@ -150,7 +150,7 @@ class SolverLayout:
     branching: torch.Tensor  # 24 bool: joints with two or more children
 
     @staticmethod
-    def build(anchor_joints: np.ndarray) -> "SolverLayout":
+    def build(anchor_joints: np.ndarray) -> SolverLayout:
         kids = children(PARENTS)
         # the spine, not a hip, defines the pelvis bone; the neck defines spine3's
         preferred = {0: 3, 9: 12}

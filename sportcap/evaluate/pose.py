@@ -320,7 +320,7 @@ def _errors(body, gt, pred, k, p, t, i, w) -> dict[str, np.ndarray]:
         s = slice(a, a + _CHUNK)
         h = slice(max(a - 1, 0), min(a + _CHUNK + 1, len(k)))  # the chunk and a row either side, for Accel Err
         c = slice(a - h.start, a - h.start + len(k[s]))  # the chunk's rows within h
-        f = lambda x: torch.as_tensor(np.asarray(x[h], np.float32))  # noqa: E731
+        f = lambda x: torch.as_tensor(np.asarray(x[h], np.float32))  # noqa: B023 (used in this pass)
         with torch.no_grad():
             g = body(f(g_aa[:, :3]), f(g_aa[:, 3:]), f(g_betas), f(g_transl))
             q = body(f(p_aa[:, :3]), f(p_aa[:, 3:]), f(p_betas), f(p_transl))

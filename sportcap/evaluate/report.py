@@ -139,7 +139,9 @@ def _markdown(result: dict, gt: TrackSet, pred: TrackSet, pngs: dict[str, str]) 
 
 
 def _figure(width: float, height: float):
-    from matplotlib.figure import Figure  # a bare Figure renders with Agg and leaves pyplot's state alone
+    from matplotlib.figure import (
+        Figure,  # a bare Figure renders with Agg and leaves pyplot's state alone
+    )
 
     return Figure(figsize=(width, height), layout="constrained")
 

@@ -321,8 +321,8 @@ def align(gt: TrackSet, pred: TrackSet, tolerance_ns: int | None = None) -> tupl
     if step > 0:
         grid = p[0] + step * np.arange(int(np.floor((g[0] - p[0]) / step)), int(round((p[-1] - p[0]) / step)) + 1)
         r = np.minimum(np.searchsorted(g, grid), g.size - 1)
-        l = np.maximum(r - 1, 0)
-        near = np.where(np.abs(grid - g[l]) <= np.abs(g[r] - grid), l, r)
+        left = np.maximum(r - 1, 0)
+        near = np.where(np.abs(grid - g[left]) <= np.abs(g[r] - grid), left, r)
         near = near[np.abs(grid - g[near]) <= tolerance_ns]
         extra = np.setdiff1d(np.unique(near), gt_frames)
         if extra.size:

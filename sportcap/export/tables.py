@@ -69,8 +69,8 @@ class TracksCsvWriter(_TextWriter):
         rows = zip(np.asarray(result.track_ids).tolist(), p.tolist(), v.tolist(), s.tolist(),
                    np.asarray(result.n_points).tolist(), np.asarray(result.confidence, dtype=np.float64).tolist())
         self._file.write("".join(
-            f"{head}{tid},{x:.4f},{y:.4f},{z:.4f},{vx:.4f},{vy:.4f},{l:.4f},{w:.4f},{h:.4f},{int(n)},{c:.4f}\n"
-            for tid, (x, y, z), (vx, vy), (l, w, h), n, c in rows
+            f"{head}{tid},{x:.4f},{y:.4f},{z:.4f},{vx:.4f},{vy:.4f},{ln:.4f},{w:.4f},{h:.4f},{int(n)},{c:.4f}\n"
+            for tid, (x, y, z), (vx, vy), (ln, w, h), n, c in rows
         ))
 
 

@@ -82,7 +82,7 @@ class ReadAhead(Generic[T]):
         self._stop.set()
         self._thread.join()
 
-    def __enter__(self) -> "ReadAhead[T]":
+    def __enter__(self) -> ReadAhead[T]:
         return self
 
     def __exit__(self, *exc) -> None:

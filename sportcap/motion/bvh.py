@@ -162,10 +162,10 @@ def read(path: str | os.PathLike) -> BvhData:
     except UnicodeDecodeError:
         raise _fail(path, "not a BVH file (not text)") from None
     lines = text.splitlines()
-    first = next((i for i, l in enumerate(lines) if l.strip()), None)
+    first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
     if first is None or lines[first].strip() != "HIERARCHY":
         raise _fail(path, "not a BVH file (no HIERARCHY at the start)", None if first is None else first + 1)
-    motion_line = next((i for i, l in enumerate(lines) if l.strip() == "MOTION"), None)
+    motion_line = next((i for i, ln in enumerate(lines) if ln.strip() == "MOTION"), None)
     if motion_line is None:
         raise _fail(path, "no MOTION section")
     names, parents, offsets, channels, ends = _parse_hierarchy(path, lines, motion_line)

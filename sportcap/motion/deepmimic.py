@@ -137,7 +137,7 @@ def read(path: str | os.PathLike, character: str | os.PathLike | None = None) ->
     width = 1 + 3 + 4 + sum(_DOFS[t] for t in types[1:])
 
     # Frame rows are usually one per line; use that to point errors at a line.
-    rows = [i + 1 for i, l in enumerate(text.splitlines()) if _FRAME_ROW.match(l)]
+    rows = [i + 1 for i, ln in enumerate(text.splitlines()) if _FRAME_ROW.match(ln)]
     line_of = (lambda k: rows[k]) if len(rows) == len(frames) else (lambda k: None)
     for k, f in enumerate(frames):
         if not isinstance(f, list) or len(f) != width:

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import csv
 import os
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterator
 
 from sportcap.motion.library import MotionClip
 from sportcap.motion.sources import MotionFormatError, load_source

@@ -112,7 +112,7 @@ def _sided(table: dict[str, Spec], left: dict[str, str], right: dict[str, str]) 
             continue
         for side, subs in (("left", left), ("right", right)):
             def fmt(s: str) -> str:
-                return s.format(**subs)
+                return s.format(**subs)  # noqa: B023 (used in this pass)
             if isinstance(spec, str):
                 s = fmt(spec)
             elif isinstance(spec, Lerp):

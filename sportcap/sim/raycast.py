@@ -81,11 +81,11 @@ def _cast_kernel(
         o = origins[i]
     d = wp.normalize(directions[i])  # so that t is a distance in metres
     best = max_t
-    b = int(-2)
-    f = int(-1)
-    u = float(0.0)
-    v = float(0.0)
-    c = float(0.0)
+    b = -2
+    f = -1
+    u = 0.0
+    v = 0.0
+    c = 0.0
     q = wp.mesh_query_ray(static_mesh, o, d, max_t)
     if q.result:
         best = q.t

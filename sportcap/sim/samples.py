@@ -146,7 +146,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
             window = library.mirror(window)
         return window.pose().reshape(T, -1), window.transl.copy(), window
 
-    def _random_views(self, rng, spec, pattern, az, el, h: float, target: np.ndarray) -> list["_View"]:
+    def _random_views(self, rng, spec, pattern, az, el, h: float, target: np.ndarray) -> list[_View]:
         """This sensor at the origin, and up to max_views - 1 more of the same kind around the person
         (rigs surround the pitch; the pipeline merges every sensor's points), each pitched so that
         the person sits inside its vertical field of view."""
@@ -159,7 +159,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
         return [_View(spec, o, pattern.directions, az, el, np.arctan2(1.0 - o[2], np.linalg.norm(target - o[:2])) + rng.normal(0, np.radians(3)))
                 for o in origins]
 
-    def _rig_scene(self, rng) -> tuple[list["_View"], np.ndarray, float, str, np.ndarray]:
+    def _rig_scene(self, rng) -> tuple[list[_View], np.ndarray, float, str, np.ndarray]:
         """A rig's views of a person anywhere on its field: the sensors in range, the person's xy,
         the distance to the nearest sensor and its preset, and the xy of one of them (to put
         occluders in front of)."""
@@ -171,7 +171,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
         front = seen[rng.integers(len(seen))].origin[:2]
         return seen, target, float(d.min()), nearest.spec.model, front
 
-    def _near_sensor(self, rng, views: list["_View"], field: np.ndarray) -> np.ndarray:
+    def _near_sensor(self, rng, views: list[_View], field: np.ndarray) -> np.ndarray:
         """A place on the field (xy) within rig_near_m of one of the sensors, uniform over the
         disc's part on the field (rejection: the poles stand behind the lines)."""
         r = self.cfg.rig_near_m
@@ -181,7 +181,7 @@ class PersonWindows(torch.utils.data.IterableDataset):
                 return xy
         raise ConfigError(f"rig_near_m {r:g}: no place on the {field[0]:g} x {field[1]:g} m field that close to a sensor")
 
-    def _near_rays(self, view: "_View", target: np.ndarray) -> np.ndarray:
+    def _near_rays(self, view: _View, target: np.ndarray) -> np.ndarray:
         """Directions (R x 3) of the rays of `view` aimed near a person standing at `target` (xy):
         a 1.2 m-radius cylinder, ground to 2.5 m."""
         origin = view.origin

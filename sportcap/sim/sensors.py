@@ -23,7 +23,16 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from sportcap.config import Choice, ListOf, Number, Optional, display_path, error, find_config, load_yaml
+from sportcap.config import (
+    Choice,
+    ListOf,
+    Number,
+    Optional,
+    display_path,
+    error,
+    find_config,
+    load_yaml,
+)
 
 LIVOX_FOV_DEG = 70.4  # circular field of view of the Avia's non-repetitive mode
 LIVOX_LINES = 6
@@ -78,7 +87,7 @@ class Sensor:
     def sweep_start_ns(self, sweep_index: int) -> int:
         return self.phase_ns + sweep_index * self.spec.period_ns
 
-    def venue_directions(self, pattern: "Pattern") -> np.ndarray:
+    def venue_directions(self, pattern: Pattern) -> np.ndarray:
         """(N, 3) float32 ray directions of `pattern` in the venue frame (rays start at `position`)."""
         return (pattern.directions @ self.rotation.T).astype(np.float32)
 

@@ -42,8 +42,6 @@ from sportcap.sim.samples import split_of
 from sportcap.sim.sensors import Sensor, load_rig, scan_pattern
 from sportcap.venue import load_venue
 
-
-
 SIMULATOR_VERSION = 4  # raised whenever the same config simulates a different session (2: motion playback keeps feet planted; 3: players do not pass through each other; 4: open play starts from a kick-off, kit and skin reflect by team and player)
 
 

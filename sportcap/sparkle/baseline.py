@@ -27,7 +27,7 @@ class BaselineConfig:
     view_align: bool = False  # as Sparkle's (sparkle.model.ModelConfig)
 
     @staticmethod
-    def from_dict(d: dict) -> "BaselineConfig":
+    def from_dict(d: dict) -> BaselineConfig:
         names = set(BaselineConfig.__dataclass_fields__)
         bad = sorted(set(d) - names)
         if bad:

@@ -29,7 +29,14 @@ from sportcap.errors import ConfigError, InputError
 from sportcap.motion.library import DEFAULT_LIBRARY
 from sportcap.sim.samples import PersonWindows, SampleConfig
 from sportcap.sparkle.estimate import NUM_POINTS
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, turn, view_azimuth, yaw_matrix
+from sportcap.sparkle.points import (
+    farthest_point_sample,
+    gather_points,
+    normalise,
+    turn,
+    view_azimuth,
+    yaw_matrix,
+)
 
 # Changed whenever what a shard stores changes, so a shard of another version is refused: version 4
 # holds the view azimuth, the anchor labels of the current anchor set, and the settings and source

@@ -14,7 +14,15 @@ import torch
 from sportcap.body.lbs import matrix_to_axis_angle, rotation_mean
 from sportcap.body.skeleton import MIRROR, NUM_ANCHORS
 from sportcap.sparkle.model import NUM_JOINTS, Sparkle
-from sportcap.sparkle.points import farthest_point_sample, gather_points, normalise, trim, turn, view_azimuth, yaw_matrix
+from sportcap.sparkle.points import (
+    farthest_point_sample,
+    gather_points,
+    normalise,
+    trim,
+    turn,
+    view_azimuth,
+    yaw_matrix,
+)
 
 NUM_POINTS = 256  # the paper's farthest-point-sampled input size
 # The mirror pass reflects the network's input y -> -y: a view-aligned window's sensors stay on +x,

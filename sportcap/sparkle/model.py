@@ -56,7 +56,7 @@ class ModelConfig:
     view_align: bool = False
 
     @staticmethod
-    def from_dict(d: dict) -> "ModelConfig":
+    def from_dict(d: dict) -> ModelConfig:
         names = {f for f in ModelConfig.__dataclass_fields__}
         bad = sorted(set(d) - names)
         if bad:

@@ -31,7 +31,14 @@ from sportcap.errors import ConfigError, InputError
 from sportcap.sparkle import checkpoint, data
 from sportcap.sparkle.baseline import BaselineConfig, DirectRegression
 from sportcap.sparkle.baseline import losses as baseline_losses
-from sportcap.sparkle.model import LOSS_WEIGHTS, ModelConfig, Sparkle, losses, parameter_count, total_loss
+from sportcap.sparkle.model import (
+    LOSS_WEIGHTS,
+    ModelConfig,
+    Sparkle,
+    losses,
+    parameter_count,
+    total_loss,
+)
 from sportcap.sparkle.points import trim
 from sportcap.sparkle.validate import evaluate
 
@@ -73,7 +80,7 @@ class TrainConfig:
     source: str
 
     @staticmethod
-    def load(path: str | os.PathLike, overrides: tuple[tuple[str, str], ...] = ()) -> "TrainConfig":
+    def load(path: str | os.PathLike, overrides: tuple[tuple[str, str], ...] = ()) -> TrainConfig:
         """The config at path, with dotted-key overrides (("model.heads", "8"), ...; YAML values) applied
         before validation, so a bad override is named like a bad key in the file. A bare name
         (cpu, paper, direct) is the shipped configs/model/<name>.yaml."""
