@@ -40,6 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--other", required=True, type=Path, help="root of the other copy of the project")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--venue", default=None)
+    ap.add_argument("--this-args", default="", help="options for this tree's runs only, e.g. '--no-analytics' "
+                    "against a copy that has no analytics stage")
     a = ap.parse_args(argv)
     extra = ["--venue", a.venue] if a.venue else []
     log = a.log.resolve()
@@ -47,7 +49,7 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(a.repeats):
             for name, path in (("this", None), ("other", str(a.other.resolve()))):
-                s = run(log, Path(tmp) / f"{name}{i}", path, extra)
+                s = run(log, Path(tmp) / f"{name}{i}", path, extra + (a.this_args.split() if path is None else []))
                 ms = s["per_stage_ms"]
                 rows.append((name, s["frames_per_s"]))
                 print(f"{name:>6s} run {i}: {s['frames_per_s']:7.2f} frames/s, detect {ms['detect']:.1f} ms, "
