@@ -482,7 +482,7 @@ def test_nan_positions_are_left_out_with_a_counted_warning(tmp_path):
     assert pd.read_csv(folder / "players.csv")["distance_m"][0] == pytest.approx(4.9, abs=0.01)
 
 
-def test_teams_config_defaults_match_the_shipped_file():
+def test_the_shipped_default_file_changes_nothing():
     assert AnalyticsConfig.load() == AnalyticsConfig() and AnalyticsConfig.load().teams == TeamsConfig()
 
 

@@ -1,82 +1,140 @@
-"""The analytics configuration (configs/analytics/*.yaml), validated on load with one-line errors."""
+"""The analytics configuration: settings dataclasses whose fields give each value's type, default
+and bounds (sportcap.config.setting); a YAML file in configs/analytics/ holds only the keys it
+changes, checked on load with one-line errors naming the file and key. docs/analytics.md defines
+every metric."""
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from itertools import pairwise
 
 from sportcap.config import (
-    Choice,
-    ListOf,
-    Number,
-    Optional,
+    check_bounds,
     display_path,
-    error,
     find_config,
-    load_yaml,
+    from_mapping,
+    read_mapping,
+    setting,
 )
 
 DEFAULT_CONFIG = "default"
+_BIG = 1e6
 
 
 @dataclass(frozen=True)
 class KinematicsConfig:
-    filter: str = "savgol"
-    window_s: float = 0.9
-    polyorder: int = 2
-    accel_sigma_mps2: float = 3.0
-    pos_sigma_m: float = 0.1
-    max_gap_s: float = 1.0
-    max_speed_mps: float = 10.0
-    max_accel_mps2: float = 9.0
+    # How speed is derived from the tracks: savgol (Savitzky-Golay fit of a polynomial of degree
+    # polyorder to window_s of positions, differentiated), rts (constant-velocity Kalman filter and
+    # Rauch-Tung-Striebel smoother, filterpy; accel_sigma_mps2 and pos_sigma_m), tracker (the
+    # tracker's own filtered velocities) or raw (central differences). savgol 0.9 s / 2: within
+    # 1 % of the best speed RMSE against the simulator's true speed, with lower distance and
+    # top-speed errors than the others that close (docs/analytics.md, tools/kinematics_study.py).
+    filter: str = setting("savgol", choices=("savgol", "rts", "tracker", "raw"))
+    window_s: float = setting(0.9, 0.05, 10.0)
+    polyorder: int = setting(2, 1, 5)
+    accel_sigma_mps2: float = setting(3.0, 1e-6, _BIG)
+    pos_sigma_m: float = setting(0.1, 1e-6, _BIG)
+    # A track's rows further apart than this split it into segments: gaps up to it are bridged by
+    # a straight line, longer ones count no time and no distance.
+    max_gap_s: float = setting(1.0, 0.0, _BIG)
+    # Artefacts: speeds above max_speed_mps (36 km/h) and accelerations beyond max_accel_mps2 are
+    # capped to them and counted (speed_spikes, accel_spikes).
+    max_speed_mps: float = setting(10.0, 1e-6, _BIG)
+    max_accel_mps2: float = setting(9.0, 1e-6, _BIG)
+
+    def __post_init__(self):
+        check_bounds(self, "kinematics")
 
 
 @dataclass(frozen=True)
 class PhysicalConfig:
-    speed_bands_kmh: tuple[float, ...] = (0.0, 7.0, 15.0, 20.0, 25.0)
-    sprint_kmh: float = 25.0
-    sprint_min_s: float = 1.0
-    accel_mps2: float = 3.0
-    accel_min_s: float = 0.5
-    high_power_wkg: float = 20.0
+    # Lower edges of the speed bands (km/h); the last band is open. players.csv: band1_m ... bandN_m.
+    speed_bands_kmh: tuple[float, ...] = setting((0.0, 7.0, 15.0, 20.0, 25.0), 0.0, 200.0)
+    # A sprint: speed at least sprint_kmh held at least sprint_min_s.
+    sprint_kmh: float = setting(25.0, 1e-6, _BIG)
+    sprint_min_s: float = setting(1.0, 0.0, _BIG)
+    # A high-intensity acceleration (deceleration): at least accel_mps2 (at most -accel_mps2)
+    # held at least accel_min_s.
+    accel_mps2: float = setting(3.0, 1e-6, _BIG)
+    accel_min_s: float = setting(0.5, 0.0, _BIG)
+    # Distance covered above this metabolic power (di Prampero) is high_power_distance_m.
+    high_power_wkg: float = setting(20.0, 1e-6, _BIG)
+
+    def __post_init__(self):
+        check_bounds(self, "physical")
+        b = self.speed_bands_kmh
+        if not b or b[0] != 0 or any(hi <= lo for lo, hi in pairwise(b)):
+            raise ValueError(f"speed_bands_kmh: expected increasing lower edges from 0, got {list(b)}")
 
 
 @dataclass(frozen=True)
 class BodyConfig:
-    step_hysteresis_m: float = 0.08
-    max_step_interval_s: float = 1.0
-    jump_clearance_m: float = 0.15
-    jump_min_s: float = 0.2
-    jump_min_height_m: float = 0.1
-    lean_min_kmh: float = 25.0
+    # A step: the ankles' separation along the body's forward axis changes sign, past
+    # step_hysteresis_m either side. Cadence and stride use steps at most max_step_interval_s apart.
+    step_hysteresis_m: float = setting(0.08, 1e-6, _BIG)
+    max_step_interval_s: float = setting(1.0, 1e-6, _BIG)
+    # A jump: the lower foot at least jump_clearance_m above its ground level for jump_min_s,
+    # the pelvis rising at least jump_min_height_m.
+    jump_clearance_m: float = setting(0.15, 1e-6, _BIG)
+    jump_min_s: float = setting(0.2, 0.0, 10.0)
+    jump_min_height_m: float = setting(0.1, 0.0, 10.0)
+    # Body lean is averaged over the frames at this speed or faster (sprints).
+    lean_min_kmh: float = setting(25.0, 1e-6, _BIG)
+
+    def __post_init__(self):
+        check_bounds(self, "body")
 
 
 @dataclass(frozen=True)
 class TeamsConfig:
-    home_side: str = "left"
-    players_per_team: int = 11
-    kickoff_min_tracks: int = 10
-    kickoff_still_fraction: float = 0.8
-    kickoff_max_speed_mps: float = 1.0
-    kickoff_hold_s: float = 0.5
-    kickoff_grace_s: float = 3.0
-    inherit_max_gap_s: float = 10.0
-    inherit_radius_m: float = 2.0
-    inherit_speed_mps: float = 6.0
+    # The team standing in this half (left: -x) at the first kick-off formation is home.
+    home_side: str = setting("left", choices=("left", "right"))
+    players_per_team: int = setting(11, 1, 100)
+    # A kick-off formation: at least kickoff_min_tracks tracks, kickoff_still_fraction of them
+    # under kickoff_max_speed_mps, for kickoff_hold_s; each half holds at most players_per_team
+    # + 1 (a referee) of those on the pitch (tracks outside the touchlines are officials: other).
+    kickoff_min_tracks: int = setting(10, 1, 1000)
+    kickoff_still_fraction: float = setting(0.8, 0.0, 1.0)
+    kickoff_max_speed_mps: float = setting(1.0, 1e-6, _BIG)
+    kickoff_hold_s: float = setting(0.5, 0.0, 1e3)
+    # A track first seen at most this long after a formation, continuing no other, counts as in
+    # it, in the half where it was first seen (the tracker confirms far players late).
+    kickoff_grace_s: float = setting(3.0, 0.0, 1e3)
+    # A track born later inherits the team, jersey and name of a track that ended at most
+    # inherit_max_gap_s before, within inherit_radius_m + inherit_speed_mps x the gap of its
+    # birth place (the nearest such); one that continues none joins the team with fewer than
+    # players_per_team tracks on the pitch then (both: the team of the nearest ended track).
+    inherit_max_gap_s: float = setting(10.0, 0.0, _BIG)
+    inherit_radius_m: float = setting(2.0, 0.0, 1e3)
+    inherit_speed_mps: float = setting(6.0, 0.0, 100.0)
+
+    def __post_init__(self):
+        check_bounds(self, "teams")
 
 
 @dataclass(frozen=True)
 class ShapeConfig:
+    # Shape values leave the keeper out (a team's player nearest its own goal); the outfield
+    # players sorted from the back form lines in these proportions (4-4-2).
     exclude_keeper: bool = True
-    lines: tuple[int, ...] = (4, 4, 2)
+    lines: tuple[int, ...] = setting((4, 4, 2), 1, 100)
+
+    def __post_init__(self):
+        if not self.lines:
+            raise ValueError("lines: expected at least one line")
 
 
 @dataclass(frozen=True)
 class ReportConfig:
-    heatmap_bins: tuple[int, int] = (21, 14)
-    max_players: int = 40
-    min_time_s: float = 10.0
+    # Heatmap cells along the pitch's length and width; players drawn: at most max_players, each
+    # on the pitch at least min_time_s.
+    heatmap_bins: tuple[int, int] = setting((21, 14), 1, 500)
+    max_players: int = setting(40, 0, 10_000)
+    min_time_s: float = setting(10.0, 0.0, _BIG)
+
+    def __post_init__(self):
+        check_bounds(self, "report")
 
 
 @dataclass(frozen=True)
@@ -90,86 +148,7 @@ class AnalyticsConfig:
 
     @staticmethod
     def load(path: str | os.PathLike | None = None) -> AnalyticsConfig:
-        """configs/analytics/<name>.yaml or a YAML path; a bad file or key is a one-line ConfigError."""
+        """configs/analytics/<name>.yaml or a YAML path (None: the default) over the defaults; a
+        bad file or key is a one-line ConfigError."""
         file = find_config("analytics", path or DEFAULT_CONFIG)
-        doc = load_yaml(file, _SCHEMA)
-        bands = (doc.get("physical") or {}).get("speed_bands_kmh")
-        if bands is not None and (bands[0] != 0 or any(b <= a for a, b in pairwise(bands))):
-            raise error(
-                display_path(file), "physical.speed_bands_kmh", f"expected increasing lower edges from 0, got {bands}"
-            )
-        bins = (doc.get("report") or {}).get("heatmap_bins")
-        if bins is not None and len(bins) != 2:
-            raise error(
-                display_path(file), "report.heatmap_bins", f"expected two numbers (along, across), got {len(bins)}"
-            )
-        sections = {}
-        for f in fields(AnalyticsConfig):
-            kind = f.default_factory
-            values = {k: tuple(v) if isinstance(v, list) else v for k, v in (doc.get(f.name) or {}).items()}
-            sections[f.name] = kind(**values)
-        return AnalyticsConfig(**sections)
-
-
-_POS = Number(1e-6, 1e6)
-_SCHEMA = {
-    "kinematics": Optional(
-        {
-            "filter": Optional(Choice(("savgol", "rts", "tracker", "raw"))),
-            "window_s": Optional(Number(0.05, 10.0)),
-            "polyorder": Optional(Number(1, 5, integer=True)),
-            "accel_sigma_mps2": Optional(_POS),
-            "pos_sigma_m": Optional(_POS),
-            "max_gap_s": Optional(Number(0.0, 1e6)),
-            "max_speed_mps": Optional(_POS),
-            "max_accel_mps2": Optional(_POS),
-        }
-    ),
-    "physical": Optional(
-        {
-            "speed_bands_kmh": Optional(ListOf(Number(0.0, 200.0), 1)),
-            "sprint_kmh": Optional(_POS),
-            "sprint_min_s": Optional(Number(0.0, 1e6)),
-            "accel_mps2": Optional(_POS),
-            "accel_min_s": Optional(Number(0.0, 1e6)),
-            "high_power_wkg": Optional(_POS),
-        }
-    ),
-    "body": Optional(
-        {
-            "step_hysteresis_m": Optional(_POS),
-            "max_step_interval_s": Optional(_POS),
-            "jump_clearance_m": Optional(_POS),
-            "jump_min_s": Optional(Number(0.0, 10.0)),
-            "jump_min_height_m": Optional(Number(0.0, 10.0)),
-            "lean_min_kmh": Optional(_POS),
-        }
-    ),
-    "teams": Optional(
-        {
-            "home_side": Optional(Choice(("left", "right"))),
-            "players_per_team": Optional(Number(1, 100, integer=True)),
-            "kickoff_min_tracks": Optional(Number(1, 1000, integer=True)),
-            "kickoff_still_fraction": Optional(Number(0.0, 1.0)),
-            "kickoff_max_speed_mps": Optional(_POS),
-            "kickoff_hold_s": Optional(Number(0.0, 1e3)),
-            "kickoff_grace_s": Optional(Number(0.0, 1e3)),
-            "inherit_max_gap_s": Optional(Number(0.0, 1e6)),
-            "inherit_radius_m": Optional(Number(0.0, 1e3)),
-            "inherit_speed_mps": Optional(Number(0.0, 100.0)),
-        }
-    ),
-    "shape": Optional(
-        {
-            "exclude_keeper": Optional(bool),
-            "lines": Optional(ListOf(Number(1, 100, integer=True), 1)),
-        }
-    ),
-    "report": Optional(
-        {
-            "heatmap_bins": Optional(ListOf(Number(1, 500, integer=True), 2)),
-            "max_players": Optional(Number(0, 10_000, integer=True)),
-            "min_time_s": Optional(Number(0.0, 1e6)),
-        }
-    ),
-}
+        return from_mapping(AnalyticsConfig, read_mapping(file), display_path(file))
