@@ -105,9 +105,11 @@ def zero_block(src: Path, dst: Path, rng) -> None:
     dst.write_bytes(bytes(data))
 
 
-def _rewrite(src: Path, dst: Path, edit: Callable, metadata: bool = True) -> None:
+def _rewrite(src: Path, dst: Path, edit: Callable, metadata: bool = True, log_time_order: bool = False,
+             arrange: Callable[[list], list] = lambda rows: rows) -> None:
     """Copy src message by message with the stock mcap writer; edit(topic, schema name, log_time,
-    data) returns the [(log_time, data)] to write in its place (none: dropped)."""
+    data) returns the [(log_time, data)] to write in its place (none: dropped); arrange(rows)
+    gives the (channel, log_time, data) rows in the order they are stored."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -119,7 +121,7 @@ def _rewrite(src: Path, dst: Path, edit: Callable, metadata: bool = True) -> Non
         for m in reader.iter_metadata() if metadata else ():  # first, as the log had them
             w.add_metadata(m.name, m.metadata)
         schemas, channels, pending = {}, {}, []
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for schema, channel, message in reader.iter_messages(log_time_order=log_time_order):
             kept = edit(channel.topic, schema.name if schema else "", message.log_time, message.data)
             if kept and channel.id not in channels:  # a topic whose messages all go is not declared
                 if schema is not None and schema.id not in schemas:
@@ -127,35 +129,18 @@ def _rewrite(src: Path, dst: Path, edit: Callable, metadata: bool = True) -> Non
                 channels[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
                                                           schemas.get(schema.id, 0) if schema else 0)
             pending += [(channels[channel.id], t, data) for t, data in kept]
-        for cid, t, data in pending:
+        for cid, t, data in arrange(pending):
             w.add_message(cid, t, data, t)
         w.finish()
 
 
 def reorder(src: Path, dst: Path, rng, metadata: bool = True) -> None:
     """Every message kept, stored in shuffled windows of 12 (a valid MCAP; log times unchanged)."""
-    from mcap.reader import make_reader
-    from mcap.writer import Writer
 
-    with open(src, "rb") as f, open(dst, "wb") as out:
-        reader = make_reader(f)
-        w = Writer(out)
-        header = reader.get_header()  # the same writer's name: the same reader picks the copy up
-        w.start(profile=header.profile, library=header.library)
-        for m in reader.iter_metadata() if metadata else ():  # first, as the log had them
-            w.add_metadata(m.name, m.metadata)
-        ids, rows = {}, []
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            if channel.id not in ids:
-                sid = w.register_schema(schema.name, schema.encoding, schema.data) if schema else 0
-                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid)
-            rows.append((ids[channel.id], message.log_time, message.data))
-        for a in range(0, len(rows), 12):
-            block = rows[a:a + 12]
-            for i in rng.permutation(len(block)):
-                cid, t, data = block[i]
-                w.add_message(cid, t, data, t)
-        w.finish()
+    def shuffled(rows: list) -> list:
+        return [rows[a + i] for a in range(0, len(rows), 12) for i in rng.permutation(len(rows[a:a + 12]))]
+
+    _rewrite(src, dst, lambda topic, schema, t, data: [(t, data)], metadata, log_time_order=True, arrange=shuffled)
 
 
 def duplicate(src: Path, dst: Path, rng) -> None:
