@@ -322,9 +322,12 @@ class Analyse:
 def frame_result(frame: int, stamp_ns: int, det, tracks) -> FrameResult:
     """The frame's exported view: moving points tagged with the track their cluster fed (or was
     cut off)."""
-    point_track = np.full(len(det.point_cluster), -1, dtype=np.int32)
+    clusters = np.asarray(det.point_cluster)
+    n = max([int(clusters.max(initial=-1)), *(c for t in tracks for c in t.clusters)]) + 1
+    owner = np.full(n + 1, -1, dtype=np.int32)  # the last entry, owner[-1]: a point in no cluster
     for t in tracks:
-        point_track[np.isin(det.point_cluster, t.clusters)] = t.track_id
+        owner[list(t.clusters)] = t.track_id
+    point_track = owner[clusters]
     k = len(tracks)
     arr = lambda f, shape: np.array([f(t) for t in tracks], dtype=np.float64).reshape(shape)  # noqa: E731
     return FrameResult(

@@ -122,6 +122,29 @@ def test_player_against_the_sky_is_moving():
     assert m[body & (s.points[:, 2] > 0.3)].all()  # lower, the grass behind the feet is within the margin
 
 
+def test_cells_numbered_in_the_drivers_order_change_nothing():
+    # The same sweeps listed firing by firing (the simulator, Velodyne) and ring by ring (ouster-ros):
+    # the image is numbered column by column for the first and row by row for the second, and both
+    # see the same moving returns and learn the same background, through the rows added when rings
+    # that never returned start to (the player against the sky).
+    bgs = {True: RangeBackground(sky_s=0.5), False: RangeBackground(sky_s=0.5)}
+    rows = []
+    for k in range(10):
+        s = spin_scan(k * 100_000_000, people=[(5.0, 0.3 * k)] if k >= 8 else [], walls=[(12, -5, 12, 5, 2.0)],
+                      sensor_z=1.0)
+        by_ring = np.lexsort((np.arange(len(s.ring)), s.ring))  # ring by ring, each in firing order
+        firing = moving_of(bgs[True], s)
+        rowwise = bgs[False].apply(s.sensor, s.stamp_ns, s.sensor_points[by_ring], s.ring[by_ring])
+        assert np.array_equal(firing[by_ring], rowwise), f"sweep {k}"
+        rows.append(bgs[True].layout("s0").rows)
+        if k >= 8:
+            assert firing[s.labels[:, 0] == 0].sum() > 10
+    assert bgs[True].layout("s0").by_column and not bgs[False].layout("s0").by_column
+    assert rows[-1] > rows[0] == rows[7]  # the top ring came with the player, at sweep 8
+    assert np.array_equal(bgs[True].background("s0"), bgs[False].background("s0"))
+    assert np.array_equal(bgs[True].flickering("s0"), bgs[False].flickering("s0"))
+
+
 def test_missing_returns_are_ignored():
     bg = RangeBackground()
     for k in range(4):

@@ -65,6 +65,11 @@ class ImageLayout:
     spinning: row = ring, column = round((azimuth - phase[ring]) / (2 pi / columns)) mod columns.
     Otherwise (non-repetitive scanners): row = elevation bin above `el0_rad`, column = azimuth bin,
     both `bin_rad` wide. phase: (rows,) radians.
+
+    by_column: cells are numbered column by column (cell = column x rows + row) rather than row by
+    row, because the driver lists a sweep's returns firing by firing (the simulator, Velodyne), not
+    ring by ring (ouster-ros's image rows): numbered as the returns come, a sweep's scatter into
+    the image walks memory forward instead of striding a row apart, 5-10 times faster.
     """
 
     spinning: bool
@@ -73,10 +78,15 @@ class ImageLayout:
     phase: np.ndarray
     bin_rad: float
     el0_rad: float
+    by_column: bool = False
 
     @property
     def cells(self) -> int:
         return self.rows * self.columns
+
+    def image(self, a: np.ndarray) -> np.ndarray:
+        """(rows, columns) view of a (cells,) array of this layout."""
+        return a.reshape(self.columns, self.rows).T if self.by_column else a.reshape(self.rows, self.columns)
 
 
 def azimuth_range(sensor_points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +114,8 @@ def learn_layout(sensor_points: np.ndarray, ring: np.ndarray, columns: int = 0, 
         # each ring's offset: the circular mean of its azimuths modulo the step
         w = np.exp(1j * _TWO_PI * az / step)
         s = np.bincount(ring, w.real, rows) + 1j * np.bincount(ring, w.imag, rows)
-        return ImageLayout(True, rows, n, np.angle(s) * step / _TWO_PI, step, 0.0)
+        by_column = len(ring) > 1 and bool(np.count_nonzero(np.diff(ring)) > len(ring) // 2)  # the ring changes return by return
+        return ImageLayout(True, rows, n, np.angle(s) * step / _TWO_PI, step, 0.0, by_column)
     b = np.radians(bin_deg)
     el = np.arctan2(sensor_points[:, 2], np.hypot(sensor_points[:, 0], sensor_points[:, 1]))
     lo, hi = (float(el.min()) - 5 * b, float(el.max()) + 5 * b) if len(el) else (-np.pi / 2, np.pi / 2)
@@ -141,8 +152,21 @@ def cell_index(layout: ImageLayout, sensor_points: np.ndarray, ring: np.ndarray)
             el = np.arcsin(np.clip(sensor_points[:, 2] / np.maximum(r, 1e-6), -1, 1))
             row = np.clip(((el - layout.el0_rad) / layout.bin_rad).astype(np.int64), 0, layout.rows - 1)
             col = ((az + np.pi) / layout.bin_rad).astype(np.int64)
-    col %= C
-    return row * C + col, r
+    # mod C: the columns of a spinning sensor lie in [0, 2C), so one subtraction does it (an int64
+    # remainder costs as much as the arctan2); anything else (a NaN return's) takes the remainder
+    col -= C * (col >= C)
+    if len(col) and (col.min() < 0 or col.max() >= C):
+        col %= C
+    return (col * layout.rows + row if layout.by_column else row * C + col), r
+
+
+def add_rows(layout: ImageLayout, a: np.ndarray, rows: int, fill: float) -> np.ndarray:
+    """A (cells,) array of `layout` with rows up to `rows` added above its top ring, filled with
+    `fill`: the same array in the grown layout ((rows x columns,), same dtype)."""
+    extra = np.full((rows - layout.rows) * layout.columns, fill, a.dtype)
+    if not layout.by_column:
+        return np.concatenate([a, extra])
+    return np.concatenate([a.reshape(layout.columns, layout.rows), extra.reshape(layout.columns, -1)], 1).ravel()
 
 
 class RangeBackground:
@@ -175,12 +199,12 @@ class RangeBackground:
     def background(self, sensor: str) -> np.ndarray | None:
         """(rows, columns) float32 background range of a sensor (0 = never seen, inf = sky)."""
         s = self._state.get(sensor)
-        return s.bg.reshape(s.layout.rows, s.layout.columns) if s else None
+        return s.layout.image(s.bg) if s else None
 
     def flickering(self, sensor: str) -> np.ndarray | None:
         """(rows, columns) bool: the sensor's cells masked as flickering."""
         s = self._state.get(sensor)
-        return (s.flicker >= self.flicker[1]).reshape(s.layout.rows, s.layout.columns) if s else None
+        return s.layout.image(s.flicker >= self.flicker[1]) if s else None
 
     def moving_sensor(self, sensor: str) -> bool:
         m = self._motion.get(sensor)
@@ -226,16 +250,30 @@ class RangeBackground:
         ok = r > 0
         if not ok.all():
             cell, r = cell[ok], r[ok]
+        last = s.last.bg[cell]
         if self._motion[sensor].judge(
-            s.beyond(cell, r, self.margin_m), self.motion_far_share, self.motion_sweeps, stamp_ns, sensor_points
+            beyond(last, r, self.margin_m), self.motion_far_share, self.motion_sweeps, stamp_ns, sensor_points
         ):
             return none
-        moving = s.moving(cell, r, self.margin_m) & (s.flicker[cell] < self.flicker[1])
+        moving = s.moving(cell, last, r, self.margin_m) & (s.flicker[cell] < self.flicker[1])
         s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker)
         if ok.all():
             return moving
         none[ok] = moving
         return none
+
+
+def beyond(last: np.ndarray, r: np.ndarray, margin: float) -> tuple[float, float] | None:
+    """The shares of returns (ranges (N,), their cells' background ranges last (N,)) on seen, not
+    sky, cells that lie more than margin beyond the background and nearer than it; None when there
+    are none. (Counted under masks: selecting the seen returns first copies them, twice the time.)"""
+    seen = (last > 0) & (last < np.inf)
+    n = np.count_nonzero(seen)
+    if not n:
+        return None
+    # beyond an unseen cell (0) or nearer than sky (inf) is no evidence
+    return (np.count_nonzero((r > last + margin) & (last > 0)) / n,
+            np.count_nonzero((r < last - margin) & (last < np.inf)) / n)
 
 
 class _Motion:
@@ -303,9 +341,9 @@ class _Layer:
         self.bg = np.zeros(cells, np.float32)
         self.near_since = np.full(cells, np.inf, np.float32)
 
-    def grow(self, extra: int, far: float) -> None:
-        self.bg = np.concatenate([self.bg, np.full(extra, far, np.float32)])
-        self.near_since = np.concatenate([self.near_since, np.full(extra, np.inf, np.float32)])
+    def grow(self, layout: ImageLayout, rows: int, far: float) -> None:
+        self.bg = add_rows(layout, self.bg, rows, far)
+        self.near_since = add_rows(layout, self.near_since, rows, np.inf)
 
     def learn(self, u: np.ndarray, f: np.ndarray, now: np.float32, margin: float, adopt_s: float) -> np.ndarray:
         """Update cells u (K,) from their ranges f (K,) this sweep; returns which were near (K,)."""
@@ -346,21 +384,10 @@ class _Image:
     def bg(self) -> np.ndarray:
         return self.last.bg
 
-    def beyond(self, cell: np.ndarray, r: np.ndarray, margin: float) -> tuple[float, float] | None:
-        """The shares of returns (cells (N,), ranges (N,)) on seen, not sky, cells that lie more
-        than margin beyond the background and nearer than it; None when there are none."""
-        b = self.last.bg[cell]
-        seen = (b > 0) & (b < np.inf)
-        n = int(seen.sum())
-        if not n:
-            return None
-        return float((r[seen] > b[seen] + margin).sum()) / n, float((r[seen] < b[seen] - margin).sum()) / n
-
-    def moving(self, cell: np.ndarray, r: np.ndarray, margin: float) -> np.ndarray:
-        """(N,) whether each return (cells (N,), ranges (N,)) is on neither background surface:
-        more than margin nearer than the `first` surface, or between the two. A cell never seen
-        gives no moving return (its first return teaches it)."""
-        last = self.last.bg[cell]
+    def moving(self, cell: np.ndarray, last: np.ndarray, r: np.ndarray, margin: float) -> np.ndarray:
+        """(N,) whether each return (cells (N,), ranges (N,); last: (N,) its cell's `last` range)
+        is on neither background surface: more than margin nearer than the `first` surface, or
+        between the two. A cell never seen gives no moving return (its first return teaches it)."""
         if self.first is None:
             return (last > 0) & (r < last - margin)
         first = self.first.bg[cell]
@@ -370,17 +397,14 @@ class _Image:
         """More rings than the first sweep showed: its top rings had no returns, and have had none
         since, so they are sky once the sensor has run for sky_s."""
         L = self.layout
-        extra = (rows - L.rows) * L.columns
         phase = np.concatenate([L.phase, np.full(rows - L.rows, float(np.median(L.phase)))])
-        self.layout = ImageLayout(True, rows, L.columns, phase, L.bin_rad, L.el0_rad)
         far = np.inf if (stamp_ns - self.t0_ns) * 1e-9 >= sky_s else 0.0
-        self.last.grow(extra, far)
+        self.last.grow(L, rows, far)
         if self.first is not None:
-            self.first.grow(extra, far)
-        self.last_hit = np.concatenate([self.last_hit, np.zeros(extra, np.float32)])
-        self.flicker = np.concatenate([self.flicker, np.zeros(extra, np.float32)])
-        self.near_r = np.concatenate([self.near_r, np.zeros(extra, np.float32)])
-        self.was_near = np.concatenate([self.was_near, np.zeros(extra, bool)])
+            self.first.grow(L, rows, far)
+        self.last_hit, self.flicker, self.near_r, self.was_near = (
+            add_rows(L, a, rows, 0) for a in (self.last_hit, self.flicker, self.near_r, self.was_near))
+        self.layout = ImageLayout(True, rows, L.columns, phase, L.bin_rad, L.el0_rad, L.by_column)
 
     def learn(
         self,

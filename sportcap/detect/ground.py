@@ -25,9 +25,10 @@ class GroundGrid:
         self._raised: np.ndarray | None = None  # low where raised, else 0; None while all is floor
 
     def _cells(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ij = np.floor((xy - self.lo) / self.cell_m).astype(np.int64)
-        inside = (ij >= 0).all(1) & (ij[:, 0] < self.shape[0]) & (ij[:, 1] < self.shape[1])
-        return ij[:, 0], ij[:, 1], inside
+        i = np.floor((xy[:, 0] - self.lo[0]) / self.cell_m).astype(np.int64)
+        j = np.floor((xy[:, 1] - self.lo[1]) / self.cell_m).astype(np.int64)
+        # per axis: an (N, 2) .all(1) costs ten times as much
+        return i, j, (i >= 0) & (j >= 0) & (i < self.shape[0]) & (j < self.shape[1])
 
     def learn(self, static_points: np.ndarray) -> None:
         """Lower each cell to the lowest of these (N, 3) static venue-frame returns in it."""

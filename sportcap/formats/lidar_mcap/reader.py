@@ -199,8 +199,12 @@ class _FrameReader:
     def _on_points(self, sensor: str, stamp: int, cols: tuple, topic: str) -> None:
         xyz, intensity, t, ring = cols
         keep = None
-        finite = np.isfinite(xyz).all(axis=1)
-        far = finite & (np.abs(xyz).max(axis=1, initial=0.0) > _MAX_RANGE_M)
+        # the largest |coordinate| of each point, NaN where one is NaN: per column, because numpy's
+        # reductions along a row of three cost 20 times as much (most of the reading time)
+        a = np.abs(xyz)
+        m = np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+        finite = np.isfinite(m)
+        far = finite & (m > _MAX_RANGE_M)
         if not finite.all() or far.any():
             keep = finite & ~far
             xyz, intensity, t, ring = xyz[keep], intensity[keep], t[keep], ring[keep]
