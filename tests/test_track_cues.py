@@ -190,3 +190,48 @@ def test_a_lost_track_competes_with_active_ones():
     assert [(s.track_id, s.state) for s in out] == [(1, "confirmed")]
     out = trk.update(frame(10, [(0.1, -0.22, 1.45, 30, 0.99), (0.1, 0.28, 1.15, 12, 0.8)]))
     assert {s.track_id: s.detection for s in out} == {1: 1, 2: 0}
+
+
+def pair_turning(turn_deg: float, merged: tuple[int, int] = (20, 35), frames: int = 60, speed: float = 5.0, gap: float = 0.45):
+    """Two players of one height side by side `gap` apart running at `speed`, seen as one cluster
+    (its centre) in frames merged[0]..merged[1] while they turn together by turn_deg, then
+    drifting apart: (frames, 2, 2) truth and the per-frame Detections."""
+    m0, m1 = merged
+    heading = np.radians(turn_deg) * np.clip((np.arange(frames) - m0 + 1) / (m1 - m0), 0, 1)
+    centre = np.cumsum(0.1 * speed * np.column_stack([np.cos(heading), np.sin(heading)]), 0)
+    side = np.column_stack([-np.sin(heading), np.cos(heading)])
+    sep = np.minimum(gap + 0.15 * np.maximum(np.arange(frames) - m1 + 1, 0), 1.5)
+    truth = np.stack([centre - side * sep[:, None] / 2, centre + side * sep[:, None] / 2], 1)
+    dets = [detections(k * STEP_NS, truth[k].mean(0, keepdims=True) if m0 <= k < m1 else truth[k], 1.8,
+                       n_points=120 if m0 <= k < m1 else 60) for k in range(frames)]
+    return truth, dets
+
+
+def owners(tracker, truth, frames):
+    """Per frame, the ids of the reported tracks nearest each of the two players."""
+    out = []
+    for k, det in enumerate(frames):
+        tracks = tracker.update(det)
+        out.append([min(tracks, key=lambda s: np.linalg.norm(s.position[:2] - p)).track_id if tracks else None
+                    for p in truth[k]])
+    return out
+
+
+def test_two_players_seen_as_one_through_a_turn_keep_their_identities():
+    # The hidden one is carried with the cluster beside his partner; coasting straight on, he
+    # comes out where the partner is and they trade identities.
+    truth, frames = pair_turning(45.0)
+    assert owners(Tracker(), truth, frames)[-1] == [1, 2]
+    assert owners(Tracker(TrackerConfig(share_radius_m=0.0)), truth, frames)[-1] == [2, 1]
+
+
+def test_a_track_is_carried_in_a_shared_cluster_for_share_max_s_at_most():
+    # Seen as one for 6 s: the hidden player's track is carried for share_max_s after his last own
+    # detection, then coasts and is reported lost for report_lost_s more, then not at all.
+    truth, frames = pair_turning(0.0, merged=(20, 80), frames=80)
+    cfg = TrackerConfig()
+    trk = Tracker(cfg)
+    reported = [len(trk.update(det)) for det in frames]
+    last_two = max(k for k, n in enumerate(reported) if n == 2)
+    assert 19 + 10 * (cfg.share_max_s + cfg.report_lost_s) - 2 <= last_two <= 19 + 10 * (cfg.share_max_s + cfg.report_lost_s) + 2
+    assert reported[-1] == 1
