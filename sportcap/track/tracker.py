@@ -14,9 +14,6 @@ Height: the cluster top (a player's stature, give or take a crouch) is filtered 
 negative log-likelihood, capped for jumps and missing heads, is added to the ground-plane cost:
 it tells apart players in contact whom position alone cannot. So is each detection's confidence
 (-weight ln c), which lets tracks take high- and low-confidence detections in one assignment.
-Contact: two players seen as one cluster move with it together (a two-body update: each keeps
-his own predicted offset from the pair's midpoint), so that when they part each track is where
-its own player's motion took him rather than at the pair's centre or coasting on alone.
 
 Reporting: `Tracker.update` returns the confirmed tracks matched in that frame, predicted to the
 frame's stamp. Lost (coasting)
@@ -140,20 +137,6 @@ class TrackerConfig:
     # nearest player as their neighbour; a new player beside a tracked one waits until they are
     # this far apart.
     birth_min_sep_m: float = setting(0.55, 0.0, math.inf)
-    # Contact: a confirmed track left without a detection whose player is predicted within
-    # share_radius_m of a detection another track took is taken to be inside that cluster with
-    # him (two players in contact seen as one). Both move with the cluster: each keeps its
-    # predicted position shifted by how far the cluster's centre lies from the midpoint of the
-    # two predictions, with the variance of half their separation added, so neither is pulled to
-    # the pair's centre nor coasts on alone, and when they part each is where his own motion
-    # took him. For at most share_max_s after the track's own last detection, and only while the
-    # cluster holds at least share_min_growth x the points the partner's own held in the frame
-    # before: a player hidden behind his partner rather than beside him adds none, and his track
-    # coasts. (On basketball seeds 500-501 and corner seeds 500-501, radii of 0.45 and 0.8 m and
-    # growths of 0.8 and 1.3 each gave more switches than 0.6 m and 1.0.)
-    share_radius_m: float = setting(0.6, 0.0, math.inf)
-    share_max_s: float = setting(2.0, 0.0, math.inf)
-    share_min_growth: float = setting(1.0, 0.0, math.inf)
     # Weight of a new detection in the exponentially smoothed size.
     size_smoothing: float = setting(0.3, 0.001, 1.0)
     # OC-SORT: on re-finding a track, re-run its filter along the straight line from its last
@@ -215,7 +198,6 @@ class _Track:
     fragments: tuple[int, ...] = ()  # this frame's detections beside it that are pieces of it
     intensity: kalman.Appearance = field(default_factory=kalman.Appearance)  # log median intensity
     seen: tuple[float, float] = (float("nan"), float("nan"))  # this frame's detection's top, intensity
-    own_ns: int = 0  # time of its last detection of its own (not shared with another track)
 
 
 class Tracker:
@@ -260,15 +242,8 @@ class Tracker:
         high = rest[(det.confidence[rest] >= cfg.high_thresh) & ~np.isin(rest, free[owner >= 0])]
         m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
         matched = m_known + m_tent
-        # Two players seen as one cluster: the track left without a detection moves with it beside
-        # the one that took it (TrackerConfig's share_radius_m).
-        pairs = _sharing(unmatched, m_known, det, cfg)
-        shared = {id(m): (zm, extra) for _, _, m, zm, _, extra in pairs}
         for trk, j in matched:
-            z, extra = shared.get(id(trk), (None, 0.0))
-            _correct(trk, det, j, r2[j] + extra, cfg, z)
-        for u, zu, _, _, j, extra in pairs:
-            _carry(u, det, j, zu, r2[j] + extra, cfg)
+            _correct(trk, det, j, r2[j], cfg)
         # What a track looks like is learned from a detection of his own: not while a track
         # within appearance_min_sep_m of it has none this frame (one cluster of two players in
         # contact mixes their kits; split in two, each part is mostly one player's).
@@ -319,7 +294,7 @@ class Tracker:
                      det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), t,
                      det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
                      state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j,
-                     seen=(float(det.position[j, 2]), float(det.intensity[j])), own_ns=t)
+                     seen=(float(det.position[j, 2]), float(det.intensity[j])))
         self._next_id += 1
         return trk
 
@@ -429,48 +404,6 @@ def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.n
     return (inside & (np.abs(dt) >= cfg.duplicate_min_dt_s)).any(0)
 
 
-def _sharing(unmatched: list[_Track], m_known: list[tuple[_Track, int]], det: Detections, cfg: TrackerConfig
-             ) -> list[tuple[_Track, np.ndarray, _Track, np.ndarray, int, float]]:
-    """Unmatched confirmed or lost tracks inside a cluster another track took (see TrackerConfig's
-    share_radius_m), each with one partner at most: (unmatched track, its (2,) measurement,
-    partner, the partner's (2,) measurement, the detection's index, the variance both add)."""
-    if not unmatched or not m_known or cfg.share_radius_m <= 0:
-        return []
-    partners = [m for m, _ in m_known]
-    j = np.array([j for _, j in m_known], np.int64)
-    t = det.time_ns[j]  # (M,)
-    pm = kalman.predicted_xy(np.array([m.kf.x[:, 0] for m in partners]), np.array([m.kf.P for m in partners]),
-                             (t[:, None] - np.array([[m.t_ns] for m in partners])) * 1e-9, cfg.accel_sigma_mps2)[0][:, 0]
-    big = det.n_points[j] >= cfg.share_min_growth * np.array([m.n_points for m in partners])  # holds two
-    out, free = [], np.ones(len(partners), bool)
-    for u in unmatched:
-        if u.state == TENTATIVE or (det.stamp_ns - u.own_ns) * 1e-9 > cfg.share_max_s:
-            continue
-        pu = kalman.predicted_xy(u.kf.x[:, 0][None], u.kf.P[None], (t[None] - u.t_ns) * 1e-9, cfg.accel_sigma_mps2)[0][0]
-        d = np.where(free & big, np.linalg.norm(pu - det.position[j, :2], axis=1), np.inf)
-        k = int(np.argmin(d))
-        if d[k] >= cfg.share_radius_m:
-            continue
-        shift = det.position[j[k], :2] - (pu[k] + pm[k]) / 2  # the pair's common motion the cluster shows
-        free[k] = False
-        out.append((u, pu[k] + shift, partners[k], pm[k] + shift, int(j[k]), float(np.sum((pu[k] - pm[k]) ** 2)) / 4))
-    return out
-
-
-def _carry(trk: _Track, det: Detections, j: int, z: np.ndarray, r2: float, cfg: TrackerConfig) -> None:
-    """Move an unmatched track with the cluster it shares (detection j): its ground filter
-    updated with (2,) z, variance r2, at the detection's time, no hit counted and its height,
-    size and looks left alone; the update is its latest observation (for OC-SORT's re-update)."""
-    t = int(det.time_ns[j])
-    dt = (t - trk.t_ns) * 1e-9
-    kalman.predict_ground(trk.kf, kalman.transition(dt), kalman.process_noise(dt, cfg.accel_sigma_mps2))
-    kalman.update_ground(trk.kf, z, r2)
-    kalman.predict_height(trk.hkf, dt, cfg.height_rate_sigma)
-    trk.t_ns = t
-    trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = t, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
-    trk.missed = [m for m in trk.missed if m > t]
-
-
 def _nearest_beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_m: float) -> np.ndarray:
     """(len(idx),) int64: for detections idx (of all (D, 2) positions xy), which of the detections
     `taken` (indices into xy) is the nearest one closer than min_sep_m, as a position in `taken`;
@@ -493,12 +426,10 @@ def _height_var(n_points: np.ndarray, cfg: TrackerConfig) -> np.ndarray:
     return kalman.measurement_var(n_points, cfg.height_sigma_m, cfg.meas_ref_points)
 
 
-def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig, z: np.ndarray | None = None) -> None:
-    """Update trk with detection j (its position variance r2; z: the position to use instead of
-    the detection's, when it shares the cluster with another track) at its time and run its life
-    cycle forward."""
-    shared = z is not None
-    z, t = (det.position[j, :2] if z is None else z), int(det.time_ns[j])
+def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig) -> None:
+    """Update trk with detection j (its position variance r2) at its time and run its life cycle
+    forward."""
+    z, t = det.position[j, :2], int(det.time_ns[j])
     dt = (t - trk.t_ns) * 1e-9
     if trk.missed and cfg.oc_reupdate:
         _reupdate(trk, z, t, r2, cfg)
@@ -506,9 +437,7 @@ def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig
         kalman.predict_ground(trk.kf, kalman.transition(dt), kalman.process_noise(dt, cfg.accel_sigma_mps2))
     kalman.update_ground(trk.kf, z, r2)
     kalman.predict_height(trk.hkf, dt, cfg.height_rate_sigma)
-    if not shared:  # a cluster of two has the taller one's top
-        kalman.update_height(trk.hkf, det.position[j, 2], float(_height_var(det.n_points[j:j + 1], cfg)[0]))
-        trk.own_ns = t
+    kalman.update_height(trk.hkf, det.position[j, 2], float(_height_var(det.n_points[j:j + 1], cfg)[0]))
     trk.size = trk.size + cfg.size_smoothing * (det.size[j] - trk.size)
     trk.n_points, trk.confidence = int(det.n_points[j]), float(det.confidence[j])
     trk.hits += 1
@@ -553,7 +482,7 @@ def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
 def _reported(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
     if trk.state == CONFIRMED:
         return trk.detection >= 0
-    return trk.state == LOST and cfg.report_lost_s > 0 and (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.report_lost_s
+    return trk.state == LOST and (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.report_lost_s
 
 
 def _state(trk: _Track, stamp_ns: int) -> TrackState:
