@@ -331,8 +331,7 @@ class Detector:
             return
         pts = np.concatenate([s.points for s in scans])
         still = np.repeat([not self.background.moving_sensor(s.sensor) for s in scans], [len(s.points) for s in scans])
-        keep = still & ~moving & crop_mask(pts, self._zone, -_INF, _INF)
-        self.ground.learn(pts[keep])
+        self.ground.learn(pts, still & ~moving & crop_mask(pts, self._zone, -_INF, _INF))
 
     def detect(self, frame: Frame, predicted: np.ndarray | None = None) -> DetectorOutput:
         """Detections of one frame; predicted: (K, 2) tracker positions that may split merged clusters."""
@@ -344,8 +343,14 @@ class Detector:
         times = np.concatenate([s.time_ns for s in scans]) if scans else np.zeros(0, np.int64)
         sensor = np.repeat(np.arange(len(scans)), [len(s.points) for s in scans])
         t = _lap(ms, "gather", t)
-        # heights above the ground: z itself on the floor, z less the ground grid on a bank
-        rel = pts if self.ground.flat else np.column_stack([pts[:, :2], pts[:, 2] - self.ground.height(pts)])
+        # heights above the ground: z itself on the floor, z less the ground grid on a bank. A
+        # return no higher than ground_z_m is ground wherever it is (the grid never lies below the
+        # floor), so only those above are looked up: a few per cent of a sweep.
+        rel = pts
+        if not self.ground.flat:
+            up = np.flatnonzero(pts[:, 2] > c.ground_z_m)
+            rel = pts.copy()
+            rel[up, 2] -= self.ground.height(pts[up])
         crop = crop_mask(rel, self._zone, c.z_min_m, c.z_max_m)
         t = _lap(ms, "crop", t)
         ground = crop & (rel[:, 2] <= c.ground_z_m)

@@ -30,10 +30,14 @@ class GroundGrid:
         # per axis: an (N, 2) .all(1) costs ten times as much
         return i, j, (i >= 0) & (j >= 0) & (i < self.shape[0]) & (j < self.shape[1])
 
-    def learn(self, static_points: np.ndarray) -> None:
-        """Lower each cell to the lowest of these (N, 3) static venue-frame returns in it."""
-        i, j, inside = self._cells(static_points[:, :2])
-        np.minimum.at(self.low, (i[inside], j[inside]), static_points[inside, 2].astype(np.float32))
+    def learn(self, points: np.ndarray, static: np.ndarray | None = None) -> None:
+        """Lower each cell to the lowest of the (N, 3) venue-frame returns in it that are static
+        ((N,) bool; None: all are)."""
+        i, j, ok = self._cells(points[:, :2])
+        if static is not None:
+            ok &= static
+        # on flat cell numbers: a 2-D index costs ufunc.at four times as much
+        np.minimum.at(self.low.reshape(-1), (i * self.shape[1] + j)[ok], points[ok, 2].astype(np.float32, copy=False))
         raised = np.isfinite(self.low) & (self.low > self.raise_m)
         self._raised = np.where(raised, self.low, 0.0).astype(np.float32) if raised.any() else None
 
