@@ -14,6 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from sportcap.detect import Detector, DetectorConfig
 from sportcap.detect.background import RangeBackground
+from sportcap.detect.ground import GroundGrid
 from sportcap.formats.lidar_mcap import LidarMcapWriter
 from sportcap.records import Frame, Scan, SensorFrame, SensorPose
 from sportcap.venue import load_venue
@@ -238,6 +239,20 @@ def test_a_sloped_bank_is_ground_and_a_player_on_it_keeps_his_height():
     # above the bank, not above z = 0 (3.8 m: too tall for a person); the top ring on him is up to
     # 0.3 m below his head at 15 m
     assert len(tops) >= 27 and 1.45 < np.median(tops) < 1.85, tops
+
+
+def test_a_lone_raised_cell_is_not_ground_but_a_bank_is():
+    # Regression (open play seed 500, frame 380): the goalkeeper stood in the goal mouth, where no
+    # sensor saw the ground, long enough to be adopted as background; his lowest return, 1.23 m up,
+    # raised two lone cells, cutting anyone there at the waist.
+    grid = GroundGrid(np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 10.0], [0.0, 10.0]]), cell_m=1.0, raise_m=0.15)
+    xy = np.stack(np.meshgrid(np.arange(0.5, 20.0, 0.25), np.arange(0.5, 10.0, 0.25)), -1).reshape(-1, 2)
+    keeper = (np.floor(xy[:, 0]) == 3) & (np.floor(xy[:, 1]) == 5)  # all that is seen of cell (3, 5)
+    bank = xy[:, 0] >= 16.0  # a 0.6 m bank over the last 4 m
+    z = np.where(keeper, 1.23, np.where(bank, 0.6, 0.0))
+    grid.learn(np.column_stack([xy, z]))
+    assert grid.height(np.array([[3.5, 5.5, 1.5]]))[0] == 0.0
+    assert np.allclose(grid.height(np.array([[17.5, 5.5, 2.0], [16.5, 0.5, 2.0]])), 0.6)  # its corner too
 
 
 def test_a_net_giving_two_returns_a_beam_is_background_and_a_player_behind_it_is_not():

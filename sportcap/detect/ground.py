@@ -6,11 +6,20 @@ cut at the wrong height and measured too tall, and its own returns, high above z
 the ground cut. The grid holds, per `cell_m` square of the zone, the lowest return the background
 model keeps as static; where that lies more than `raise_m` above the floor the ground is there,
 elsewhere it is the floor (z = 0, so a flat venue costs nothing but the learning).
+
+A raised cell counts only beside at least MIN_RAISED_NEIGHBOURS raised cells of its eight: a bank
+or a ramp spreads over metres, while a lone raised cell is something standing where no sensor sees
+the ground round it, as a goalkeeper who stood in the goal mouth long enough for the background to
+adopt him (his lowest return, 1.2 m up, would cut him and anyone after him there at the waist).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import convolve
+
+MIN_RAISED_NEIGHBOURS = 2
+_RING = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 1]], np.int8)
 
 
 class GroundGrid:
@@ -39,6 +48,8 @@ class GroundGrid:
         # on flat cell numbers: a 2-D index costs ufunc.at four times as much
         np.minimum.at(self.low.reshape(-1), (i * self.shape[1] + j)[ok], points[ok, 2].astype(np.float32, copy=False))
         raised = np.isfinite(self.low) & (self.low > self.raise_m)
+        if raised.any():
+            raised &= convolve(raised.astype(np.int8), _RING, mode="constant") >= MIN_RAISED_NEIGHBOURS
         self._raised = np.where(raised, self.low, 0.0).astype(np.float32) if raised.any() else None
 
     @property
