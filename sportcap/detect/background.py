@@ -255,7 +255,9 @@ class RangeBackground:
             beyond(last, r, self.margin_m), self.motion_far_share, self.motion_sweeps, stamp_ns, sensor_points
         ):
             return none
-        moving = s.moving(cell, last, r, self.margin_m) & (s.flicker[cell] < self.flicker[1])
+        moving = s.moving(cell, last, r, self.margin_m)
+        k = np.flatnonzero(moving)  # a few per cent of the returns: the flicker mask looked up for those
+        moving[k] = s.flicker[cell[k]] < self.flicker[1]
         s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker)
         if ok.all():
             return moving
@@ -432,14 +434,15 @@ class _Image:
             np.minimum.at(close, cell, r)  # the nearest return of each cell in this sweep
             self.first.learn(u, close[u], now, margin, adopt_s)
         near = self.last.learn(u, f, now, margin, adopt_s)
-        same = np.abs(f - self.near_r[u]) < FLICKER_SAME_M
-        again = near & ~self.was_near[u] & same
+        un, fn = u[near], f[near]  # the flicker counts change only on cells with a near return
+        same = np.abs(fn - self.near_r[un]) < FLICKER_SAME_M
+        again = ~self.was_near[un] & same
         tau = flicker[0]
         if self.last_s is not None:
             self.flicker *= np.float32(np.exp(-max(float(now) - self.last_s, 0.0) / tau))
-        self.flicker[u[again]] += 1.0
-        self.flicker[u[near & ~same]] = 0.0  # a surface at another range: a player, not the branch
-        self.near_r[u[near]] = f[near]
+        self.flicker[un[again]] += 1.0
+        self.flicker[un[~same]] = 0.0  # a surface at another range: a player, not the branch
+        self.near_r[un] = fn
         self.was_near[u] = near
         self.last_s = float(now)
         self.last_hit[u] = now
