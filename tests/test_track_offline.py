@@ -1,7 +1,6 @@
 """Identity through contact: the kit-intensity cue of the online tracker, the offline pass
 (swaps re-decided, broken tracks stitched), and `sportcap process --offline`."""
 
-import dataclasses
 import json
 import subprocess
 import sys
@@ -86,22 +85,6 @@ def test_offline_pass_undoes_a_swap_in_contact():
     same = [[state(1, (-abs(k - 50) * 0.05, 0.2)), state(2, (abs(k - 50) * 0.05, -0.2))] for k in range(110)]
     maps, s = run_stitcher(same)
     assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
-
-
-def test_offline_pass_undoes_a_swap_of_lookalikes_by_how_they_ran():
-    # Teammates of one look: a runner (4 m/s along x) passes one who stands, and the online tracker
-    # gave each the other's id from their closest approach on. Their looks cannot tell; their
-    # velocities before and after can.
-    def frame(k):
-        ids = (1, 2) if k < 50 else (2, 1)
-        runner = dataclasses.replace(state(ids[0], (0.4 * (k - 50), 0.2)), velocity=np.array([4.0, 0.0]))
-        return [runner, state(ids[1], (0.0, -0.2))]
-    frames = [frame(k) for k in range(110)]
-    maps, s = run_stitcher(frames)
-    assert s.swaps == 1
-    assert all(m[tracks[0].track_id] == 1 for m, tracks in zip(maps, frames))  # the runner is 1 throughout
-    maps, s = run_stitcher(frames, TrackerConfig(offline=True, offline_velocity_sigma_mps=0.0))  # looks only
-    assert s.swaps == 0
 
 
 def test_offline_pass_stitches_a_broken_track():

@@ -8,13 +8,10 @@ on with the other player's kit intensity and stature. The pass holds the tracker
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
    log intensities and tops, from frames where no other track was that close and its detection
-   held LOOK_POINTS points or more) and how it ran over `offline_velocity_window_s` before and
-   after it (its median velocity) are compared: when the two fit each other's past better than
-   their own by `offline_margin` (a chi-square with `offline_intensity_sigma`,
-   `offline_height_sigma_m` per median and `offline_velocity_sigma_mps` per velocity component),
-   their identities are exchanged from the spell's closest approach on. Teammates in contact look
-   alike; the one who ran in fast and the one who stood still part the same way more often than
-   not.
+   held LOOK_POINTS points or more) is compared: when
+   the two fit each other's past better than their own by `offline_margin` (a chi-square with
+   `offline_intensity_sigma` and `offline_height_sigma_m` per median), their identities are
+   exchanged from the spell's closest approach on.
 2. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
    `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
    in between (and a metre), are one player when they look alike: tracklet stitching, the ends
@@ -46,7 +43,6 @@ class _Frame:
     pairs: np.ndarray  # (C, 2) rows of tracks in contact, (C,) their distance
     dist: np.ndarray
     item: object
-    vel: np.ndarray    # (K, 2) velocity
 
 
 class Stitcher:
@@ -78,8 +74,7 @@ class Stitcher:
         pairs = np.argwhere(np.triu(near, 1))
         if self._frames:
             self._step_ns = int(stamp_ns) - self._frames[-1].stamp
-        vel = np.array([t.velocity[:2] for t in tracks], np.float64).reshape(-1, 2)
-        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~near.any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item, vel))
+        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~near.any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item))
         self._pushed += 1
         if self._pushed % self.EVERY == 0:  # nothing is urgent: the frames are held for seconds
             self._decide(force=False)
@@ -111,18 +106,6 @@ class Stitcher:
         v = np.concatenate(rows) if rows else np.zeros((0, 2))
         ok = np.isfinite(v)
         return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(2)])
-
-    def _velocity(self, ident: int, lo_ns: int, hi_ns: int) -> np.ndarray:
-        """(2,) median velocity of offline id `ident` over [lo_ns, hi_ns], NaN where fewer than 3
-        frames hold it."""
-        rows = [f.vel[f.out == ident] for f in self._frames if lo_ns <= f.stamp <= hi_ns]
-        v = np.concatenate(rows) if rows else np.zeros((0, 2))
-        return np.median(v, 0) if len(v) >= 3 else np.full(2, np.nan)
-
-    def _turn(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Chi-square between two (2,) velocities, sigma offline_velocity_sigma_mps a component
-        (0 where either is unknown)."""
-        return float(np.nansum((a - b) ** 2)) / (2 * self.cfg.offline_velocity_sigma_mps ** 2)
 
     def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
         """Chi-square between two (2,) looks (0 for a part either lacks)."""
@@ -157,12 +140,6 @@ class Stitcher:
                 after = [self._looks(x, t1 + 1, t1 + w) for x in (a, b)]
                 keep = self._mismatch(before[0], after[0]) + self._mismatch(before[1], after[1])
                 swap = self._mismatch(before[0], after[1]) + self._mismatch(before[1], after[0])
-                if self.cfg.offline_velocity_sigma_mps > 0:  # and each runs on as he ran in
-                    wv = round(self.cfg.offline_velocity_window_s * 1e9)
-                    vb = [self._velocity(x, t0 - wv, t0 - 1) for x in (a, b)]
-                    va = [self._velocity(x, t1 + 1, t1 + wv) for x in (a, b)]
-                    keep += self._turn(vb[0], va[0]) + self._turn(vb[1], va[1])
-                    swap += self._turn(vb[0], va[1]) + self._turn(vb[1], va[0])
                 if keep - swap > self.cfg.offline_margin:
                     at = min(spell, key=lambda h: h[1])[0]
                     self._rename(frames[at:], {a: b, b: a})

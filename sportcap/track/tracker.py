@@ -160,12 +160,6 @@ class TrackerConfig:
     offline_margin: float = setting(6.0, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
-    # ... and their median velocities over offline_velocity_window_s each side, sigma
-    # offline_velocity_sigma_mps a component (0: looks only). On basketball seeds 500-502 and corner
-    # seeds 500-503 it raised the mean offline IDF1 from 0.929 to 0.940; sigmas of 0.7 and 1.4 m/s
-    # and windows of 0.5 and 2 s gave 0.923-0.935.
-    offline_velocity_sigma_mps: float = setting(1.0, 0.0, math.inf)
-    offline_velocity_window_s: float = setting(1.0, 0.001, math.inf)
     offline_link_max_s: float = setting(4.0, 0.0, math.inf)
     offline_link_speed_mps: float = setting(7.0, 0.0, math.inf)
 
