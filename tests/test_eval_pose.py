@@ -348,3 +348,16 @@ def test_smooth_study_scores_a_run_smoothed_offline(truth, tmp_path):
     rows = _study_rows(done.stdout)
     assert rows["weight 0.25"][3] < 0.9 * rows["as run"][3], rows  # Accel Err(L)
     assert "seams with a joint more than 150 deg" in done.stdout
+
+
+def test_body_cue_spread_bone_lengths_and_windows():
+    """tools/body_cue_spread.py: bone lengths from joints (left and right averaged) and the medians
+    of w-frame windows, NaN frames left out."""
+    from conftest import load_tool
+
+    tool = load_tool("body_cue_spread")
+    joints = np.zeros((1, 1, 24, 3))
+    joints[..., 4, 2], joints[..., 5, 2] = -0.40, -0.44  # knees below hips at the origin: femurs 0.40 and 0.44 m
+    assert np.isclose(tool.bone_lengths(joints)["femur"][0, 0], 0.42)
+    v = np.array([[1.0, 2.0, 3.0, 10.0, np.nan, 30.0, 7.0]])
+    assert np.allclose(tool.window_medians(v, 3), [[2.0, 20.0]])  # the 7th frame is in no whole window
