@@ -376,7 +376,9 @@ def _score(session, configs, warmup=WARMUP):
             continue
         lab = np.concatenate([s.labels[:, 0] for s in f.scans])
         for i, out in enumerate(outs):
-            tot[i] += score_frame(out, pel, stamps)[:3]
+            sc = score_frame(out, pel, stamps)
+            assert sc.matched.sum() == sc.tp and not (sc.matched & ~sc.present).any()
+            tot[i] += sc[:3]
             ml = lab[out.moving_index]
             pts[i] += [(ml >= 0).sum(), (lab >= 0).sum(), (ml < 0).sum()]
     return tot, pts

@@ -10,7 +10,8 @@
 Prints the median (and 90th percentile) milliseconds per stage per frame, points per stage, the
 point-level recall (player points kept as moving) and background share of the moving points,
 and detection recall / precision (Hungarian matching to the pelvis within 1 m, each detection
-against the truth at its mean point time) over the frames after the warm-up.
+against the truth at its mean point time) over the frames after the warm-up, the recall also by
+how crowded each player was (alone, one other within a metre, two or more: a heap).
 
 --blob N: the clustering and rejection stages (find_players, one thread) on synthetic frames of a
 vegetated slope beside the pitch that the background model keeps as moving (bushes 0.4-1.6 m high
@@ -43,7 +44,8 @@ def run(session: Path, configs: dict[str, DetectorConfig], warmup: int, predicte
     pel, stamps = gt["joints"][:, :, 0, :2].astype(np.float64), gt["timestamps_ns"]
     v = load_venue(venue)
     dets = {k: Detector(v, c) for k, c in configs.items()}
-    res = {k: {"ms": [], "stats": [], "score": np.zeros(3, int), "err": [], "pts": np.zeros(3, int)} for k in configs}
+    res = {k: {"ms": [], "stats": [], "score": np.zeros(3, int), "err": [], "pts": np.zeros(3, int),
+               "crowd": np.zeros((len(CROWD), 2), int)} for k in configs}
     rng = np.random.default_rng(0)
     n_sensors = 0
     for f in frames(session / "session.mcap"):
@@ -64,11 +66,27 @@ def run(session: Path, configs: dict[str, DetectorConfig], warmup: int, predicte
             r["stats"].append(out.stats)
             sc = score_frame(out, pel, stamps)
             r["score"] += sc[:3]
+            r["crowd"] += crowding(sc, truth_at(pel, stamps, np.array([f.observed_ns]))[0])
             r["err"].extend(sc.error.tolist())
             if lab is not None:
                 ml = lab[out.moving_index]
                 r["pts"] += [(ml >= 0).sum(), (lab >= 0).sum(), (ml < 0).sum()]
     return res
+
+
+CROWD = ("alone", "one other within 1 m", "two or more within 1 m")
+
+
+def crowding(sc, where: np.ndarray) -> np.ndarray:
+    """(len(CROWD), 2) players present and matched, by how many others stand within a metre of
+    each; where: (P, 2) their positions."""
+    out = np.zeros((len(CROWD), 2), int)
+    xy = where[sc.present]
+    others = (np.linalg.norm(xy[:, None] - xy[None], axis=-1) < 1.0).sum(1) - 1
+    level = np.minimum(others, len(CROWD) - 1)
+    np.add.at(out, (level, 0), 1)
+    np.add.at(out, (level[sc.matched[sc.present]], 1), 1)
+    return out
 
 
 def vegetation(rng, n_points: int, length_m: float = 24.0, depth_m: float = 8.0) -> tuple[np.ndarray, np.ndarray]:
@@ -138,6 +156,8 @@ def report(name: str, r: dict) -> None:
     print(f"detections: recall {tp / max(tp + fn, 1):.4f}, precision {tp / max(tp + fp, 1):.4f} "
           f"(tp {tp}, fp {fp}, fn {fn}); position error median {np.median(err):.3f} m, "
           f"p95 {np.percentile(err, 95):.3f} m")
+    print("detection recall by crowding: " + "; ".join(
+        f"{what} {hit / max(n, 1):.4f} ({n} player-frames)" for what, (n, hit) in zip(CROWD, r["crowd"])))
 
 
 def main(argv=None) -> int:

@@ -394,13 +394,16 @@ def truth_at(pelvis: np.ndarray, stamps_ns: np.ndarray, t_ns: np.ndarray) -> np.
 
 
 class FrameScore(NamedTuple):
-    """score_frame's result: true positives, false positives, misses, and the (tp,) ground-plane
-    distances (m) of the matched detections to their players."""
+    """score_frame's result: true positives, false positives, misses, the (tp,) ground-plane
+    distances (m) of the matched detections to their players, and (P,) bool: which players were
+    present, and which of them matched."""
 
     tp: int
     fp: int
     fn: int
     error: np.ndarray
+    present: np.ndarray
+    matched: np.ndarray
 
 
 def score_frame(out: DetectorOutput, pelvis: np.ndarray, stamps_ns: np.ndarray, gate_m: float = 1.0) -> FrameScore:
@@ -410,10 +413,13 @@ def score_frame(out: DetectorOutput, pelvis: np.ndarray, stamps_ns: np.ndarray, 
     frame's stamp."""
     present = np.isfinite(truth_at(pelvis, stamps_ns, np.array([out.detections.stamp_ns]))[0]).all(1)
     det = out.detections.position[:, :2]
+    matched = np.zeros(len(present), bool)
     if len(det) == 0 or not present.any():
-        return FrameScore(0, len(det), int(present.sum()), np.zeros(0))
+        return FrameScore(0, len(det), int(present.sum()), np.zeros(0), present, matched)
     d = np.linalg.norm(det[:, None, :] - truth_at(pelvis, stamps_ns, out.detections.time_ns)[:, present], axis=-1)
     d = np.where(np.isfinite(d), d, np.inf)
     i, j = linear_sum_assignment(np.where(d <= gate_m, d, 1e6))
-    err = d[i, j][d[i, j] <= gate_m]
-    return FrameScore(len(err), len(det) - len(err), int(present.sum()) - len(err), err)
+    ok = d[i, j] <= gate_m
+    matched[np.flatnonzero(present)[j[ok]]] = True
+    err = d[i, j][ok]
+    return FrameScore(len(err), len(det) - len(err), int(present.sum()) - len(err), err, present, matched)
