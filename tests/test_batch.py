@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from sportcap.batch import BatchOptions, ManifestError, load_manifest, run_batch
-from sportcap.batch.job import Job, finished
+from sportcap.batch.job import STATE_DIR, Job, finished
 from sportcap.batch.run import _lock, pipeline_config
 from sportcap.cli import main
 from sportcap.errors import OutputError
@@ -182,7 +182,9 @@ def _wait_for(predicate, proc, timeout=240.0):
 def test_a_killed_batch_run_again_processes_only_the_rest(logs, reference, tmp_path):
     out = tmp_path / "out"
     proc = _batch(logs / "good.yaml", out, "--jobs", "1", wait=False)
-    _wait_for(lambda: (out / "s1" / "summary.json").exists(), proc)
+    # s1 is done once its record is written, just after its folder is in place (killed between the
+    # two, it is processed again: a loaded machine made that gap a race of this test)
+    _wait_for(lambda: (out / STATE_DIR / "s1.json").exists(), proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     staging = list(out.glob(".s2.tmp-*"))
