@@ -114,6 +114,30 @@ def test_velodyne_pcaps_read_as_velodyne_decoder_decodes_them(path):
             np.testing.assert_array_equal(f.intensity, p["intensity"])
 
 
+@needs_real
+@pytest.mark.parametrize("path", OUSTER + VELODYNE, ids=lambda p: p.stem)
+def test_the_range_image_is_numbered_in_the_drivers_order(path):
+    # ouster-ros images come ring by ring, Velodyne packets firing by firing: the background model
+    # numbers its cells the same way (the scatter walks memory forward), and the other order of
+    # the same returns gives the same moving returns and background.
+    from sportcap.detect.background import RangeBackground
+
+    _src, frames, _ = _read(path)
+    bgs = {True: RangeBackground(), False: RangeBackground()}
+    for f in frames[:3]:
+        if path in VELODYNE:  # ring by ring, each in firing order
+            flip = np.lexsort((np.arange(len(f.ring)), f.ring))
+        else:  # column by column: each return's place along its ring's run, then the ring
+            rings, first = np.unique(f.ring, return_index=True)
+            place = np.arange(len(f.ring)) - first[np.searchsorted(rings, f.ring)]
+            flip = np.lexsort((f.ring, place))
+        own = bgs[True].apply("s", f.stamp_ns, f.points, f.ring)
+        other = bgs[False].apply("s", f.stamp_ns, f.points[flip], f.ring[flip])
+        assert np.array_equal(own[flip], other)
+    assert bgs[True].layout("s").by_column == (path in VELODYNE) != bgs[False].layout("s").by_column
+    assert np.array_equal(bgs[True].background("s"), bgs[False].background("s"))
+
+
 def _floor_fraction(xyz: np.ndarray) -> float:
     """Fraction of the lowest 40 % of points within 5 cm of the best plane through them (RANSAC)."""
     low = xyz[xyz[:, 2] < np.percentile(xyz[:, 2], 40)].astype(np.float64)
