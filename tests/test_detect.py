@@ -255,6 +255,37 @@ def test_predictions_split_off_a_player_hidden_behind_his_partner():
     assert d.stamp_ns == 1_500 and sorted(d.time_ns.tolist()) == [1_000, 2_000]
 
 
+def test_a_split_among_lagging_predictions_finds_both_bodies():
+    # Regression (basketball seed 501, 49.4 s): two players in contact, the tracks' predictions
+    # 0.2 m behind them. Cut halfway between the predictions, the front player's part took the
+    # back half of the other, its detection moved onto him, the next prediction lagged more, and
+    # the tracks traded players. The seeds now move to the centres of the upper bodies (k-means on
+    # the points above predicted_refine_min_z_m) before the cut.
+    rng = np.random.default_rng(7)
+    pts = np.concatenate([person(0.0, 0.0, rng=rng), person(0.45, 0.0, rng=rng)])
+    pred = np.array([[-0.2, 0.0], [0.25, 0.0]])
+    cfg = DetectorConfig()
+    assert cfg.predicted_refine > 0
+    d = find_players(pts, cfg, predicted=pred).detections
+    assert np.allclose(np.sort(d.position[:, 0]), [0.0, 0.45], atol=0.03)
+    assert sorted(d.n_points.tolist()) == [400, 400]
+    plain = find_players(pts, DetectorConfig(predicted_refine=0), predicted=pred).detections
+    assert np.sort(plain.position[:, 0])[1] < 0.38  # the old cut: the second part holds half the first body
+
+
+def test_lloyd_moves_seeds_to_their_points_centres():
+    from sportcap.detect.cluster import lloyd
+
+    xy = np.array([[0.0, 0.0], [0.2, 0.0], [1.0, 0.0], [1.2, 0.0], [5.0, 5.0]])
+    use = np.array([True, True, True, True, False])  # the far point is below the upper body
+    seeds = np.array([[0.4, 0.0], [0.8, 0.0], [9.0, 9.0]])
+    assert np.allclose(lloyd(xy, use, seeds, 10), [[0.1, 0.0], [1.1, 0.0], [9.0, 9.0]])  # the third has none
+    assert np.allclose(lloyd(xy, use, seeds, 0), seeds)
+    assert np.allclose(lloyd(xy, np.zeros(5, bool), seeds, 10), seeds)
+    one = lloyd(xy, use, np.array([[-1.0, 0.0], [0.1, 0.0]]), 1)  # one step: the near seed takes all four
+    assert np.allclose(one, [[-1.0, 0.0], [0.6, 0.0]])
+
+
 def test_predictions_overrule_a_peak_split_that_cuts_off_an_arm():
     # Regression (corner seed 101, frame 368): a tall player holds a hand out and up on one side,
     # with a leg stepping out under it, and a partner stands hidden behind his other shoulder. The

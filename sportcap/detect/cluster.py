@@ -9,7 +9,8 @@ Linking: far players come as a few vertical scan lines up to 0.4 m apart (0.35 d
 60 m), so occupied cells are dilated by `link_cells` before 8-connected labelling. Players in
 contact then share a cluster and are split by height peaks (a head each, with a dip between) or,
 where the tracker predicts two or more players in the cluster and at least as many as it has
-peaks, by the nearest predicted position.
+peaks, by the nearest predicted position (the predictions first moved to the centres of the
+upper bodies nearest them: k-means).
 """
 
 from __future__ import annotations
@@ -259,6 +260,8 @@ def cluster(
     predicted_part_min_points: int = 3,
     predicted_part_max_bottom_m: float = 1.0,
     predicted_min_extent_m: float = 0.7,
+    predicted_refine: int = 10,
+    predicted_refine_min_z_m: float = 1.0,
     counts: dict | None = None,
 ) -> tuple[np.ndarray, int]:
     """Clusters of (M, 2) ground-plane points with heights (M,) from sensors (M,) (small ints; None:
@@ -275,8 +278,10 @@ def cluster(
     `part_max_bottom_m`, or its seed is dropped; a part of a split among predictions needs only
     `predicted_part_min_points` points and one below `predicted_part_max_bottom_m`: the tracker
     knows two players are there, and the one behind his partner may show a few points of his
-    shoulders and head. The peak search is bounded by `split_max_peaks`, `split_max_pairs` and
-    `split_max_pair_m` (see split_seeds, which fills `counts`).
+    shoulders and head. Before that split the predictions are moved by up to `predicted_refine`
+    k-means steps (lloyd) over the component's points at or above `predicted_refine_min_z_m`: a
+    prediction lagging its player would otherwise cut through him. The peak search is bounded by `split_max_peaks`,
+    `split_max_pairs` and `split_max_pair_m` (see split_seeds, which fills `counts`).
     """
     M = len(xy)
     if M == 0:
@@ -311,7 +316,8 @@ def cluster(
             idx = members(k)
             need = max(have, 2)  # the tracker decides wherever it sees as many players as the peaks
             if len(here) >= need and _extent(xy[idx], here) >= predicted_min_extent_m:
-                split = voronoi(xy[idx], z[idx], here, predicted_part_min_points, predicted_part_max_bottom_m)
+                seeds = lloyd(xy[idx], z[idx] >= predicted_refine_min_z_m, here, predicted_refine)
+                split = voronoi(xy[idx], z[idx], seeds, predicted_part_min_points, predicted_part_max_bottom_m)
                 if split.max() + 1 >= need:
                     parts[k] = split
     out = comp.astype(np.int64)
@@ -321,6 +327,27 @@ def cluster(
         out[idx[part > 0]] = n + part[part > 0] - 1
         n += int(part.max())
     return out.astype(np.int32), int(n)
+
+
+def lloyd(xy: np.ndarray, use: np.ndarray, seeds: np.ndarray, iters: int) -> np.ndarray:
+    """(S, 2) seeds moved by at most `iters` Lloyd (k-means) steps over the (M, 2) points where
+    `use` (M,), until no point changes seed: each seed to the centroid of the points nearest it
+    (a seed with none stays where it is)."""
+    # Not sklearn's KMeans: it moves a centre left without points onto the farthest point, where
+    # here such a seed is a player hidden behind his partner and must stay at his prediction.
+    seeds = seeds.astype(np.float64, copy=True)
+    p = xy[use]
+    near = np.full(len(p), -1)
+    for _ in range(iters if len(p) else 0):
+        now = ((p[:, None] - seeds[None]) ** 2).sum(-1).argmin(1)
+        if (now == near).all():
+            break
+        near = now
+        n = np.bincount(near, minlength=len(seeds))
+        has = n > 0
+        for d in range(2):
+            seeds[has, d] = np.bincount(near, p[:, d], len(seeds))[has] / n[has]
+    return seeds
 
 
 def _extent(xy: np.ndarray, seeds: np.ndarray) -> float:

@@ -115,6 +115,13 @@ class DetectorConfig:
     predicted_part_min_points: int = setting(3, 1, math.inf)
     predicted_part_max_bottom_m: float = setting(1.0, 0.0, math.inf)
     predicted_min_extent_m: float = setting(0.7, 0.0, math.inf)
+    # The predictions lag players who accelerate in contact, and a cut halfway between them gives
+    # the front player's part the back of his partner: its detection, and the next prediction,
+    # move onto him, and the tracks trade players. So the predictions are first moved by up to
+    # predicted_refine k-means steps over the cluster's points above predicted_refine_min_z_m
+    # (trunks and heads; legs stride and arms reach); 0 steps cuts between the predictions.
+    predicted_refine: int = setting(10, 0, 100)
+    predicted_refine_min_z_m: float = setting(1.0, 0.0, math.inf)
     # 5. Rejection: fewer than min_points points; top outside [min_top_m, max_top_m] (only with
     # reliable_points or more: a far player's few returns may all be below the chest; the low bound
     # keeps fallen and sliding players); wider than max_width_m across its principal axis or longer
@@ -240,6 +247,7 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         part_max_bottom_m=cfg.part_max_bottom_m, predicted=predicted,
         predicted_radius_m=cfg.predicted_radius_m, predicted_part_min_points=cfg.predicted_part_min_points,
         predicted_part_max_bottom_m=cfg.predicted_part_max_bottom_m, predicted_min_extent_m=cfg.predicted_min_extent_m,
+        predicted_refine=cfg.predicted_refine, predicted_refine_min_z_m=cfg.predicted_refine_min_z_m,
         counts=counts,
     )
     t = _lap(ms, "cluster", t)
