@@ -87,6 +87,40 @@ def test_offline_pass_undoes_a_swap_in_contact():
     assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
 
 
+def test_offline_pass_decides_a_swap_on_what_all_four_windows_show():
+    # Regression (basketball seed 506, 16.3 s): track 1 (light) passes track 2 (dark) and comes
+    # out dark: the tracker handed it a third, dark player; track 2 is hidden after the contact
+    # (its detections too sparse to show a look). A look it lacks counted zero under both
+    # hypotheses, so the exchange cost nothing and won. Now only the parts all four windows show
+    # are compared: here none of them, and no exchange is made.
+    frames = []
+    for k in range(110):
+        x = abs(k - 50) * 0.05
+        row = [state(1, (-x, 0.2), 1.8, LIGHT if k < 50 else DARK)]
+        row.append(state(2, (x, -0.2), 1.8, DARK, n=60 if k < 50 else 4))
+        frames.append(row)
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
+    maps, s = run_stitcher([[r[0], state(2, r[1].position[:2], 1.8, DARK)] for r in frames])  # 2 seen after
+    assert s.swaps == 0  # he stayed dark: 1's change is not 2's doing
+
+
+def test_offline_pass_makes_no_exchange_that_fits_badly():
+    # A light and a dark player meet; out of it come a dark track 0.6 m taller than the light one
+    # and a light one of a paler kit: the exchange fits far better than keeping, but still badly
+    # (a chi-square of 24): a third player was in it, and nothing is exchanged.
+    frames = []
+    for k in range(110):
+        x = abs(k - 50) * 0.05
+        after = k >= 50
+        frames.append([state(1, (-x, 0.2), 2.5 if after else 1.9, DARK if after else LIGHT),
+                       state(2, (x, -0.2), 1.7 if after else 1.9, 0.8 * LIGHT if after else DARK)])
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 0
+    maps, s = run_stitcher(frames, TrackerConfig(offline=True, offline_swap_fit=1e9))
+    assert s.swaps == 1  # the test can fail: without the bound the exchange is made
+
+
 def test_offline_pass_stitches_a_broken_track():
     # A dark player (id 3) unseen for 2.5 s, past the tracker's max_lost_s, comes back as id 7 where
     # he could have run; a light player (id 8) starts at the same time far away.

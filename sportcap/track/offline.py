@@ -8,10 +8,10 @@ on with the other player's kit intensity and stature. The pass holds the tracker
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
    log intensities and tops, from frames where no other track was that close and its detection
-   held LOOK_POINTS points or more) is compared: when
+   held LOOK_POINTS points or more) is compared, on what all four windows show: when
    the two fit each other's past better than their own by `offline_margin` (a chi-square with
-   `offline_intensity_sigma` and `offline_height_sigma_m` per median), their identities are
-   exchanged from the spell's closest approach on.
+   `offline_intensity_sigma` and `offline_height_sigma_m` per median) and fit it within
+   `offline_swap_fit`, their identities are exchanged from the spell's closest approach on.
 2. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
    `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
    in between (and a metre), are one player when they look alike: tracklet stitching, the ends
@@ -107,9 +107,11 @@ class Stitcher:
         ok = np.isfinite(v)
         return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(2)])
 
-    def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Chi-square between two (2,) looks (0 for a part either lacks)."""
+    def _mismatch(self, a: np.ndarray, b: np.ndarray, known: np.ndarray | None = None) -> float:
+        """Chi-square between two (2,) looks (0 for a part either lacks), or between their
+        parts `known` ((2,) bool) when given, a and b holding only those."""
         s = np.array([self.cfg.offline_intensity_sigma, self.cfg.offline_height_sigma_m])
+        s = s if known is None else s[known]
         r = (a - b) / (np.sqrt(2.0) * s)
         return float(np.nansum(r * r))
 
@@ -138,9 +140,17 @@ class Stitcher:
                 t0, t1 = frames[k0].stamp, frames[k1].stamp
                 before = [self._looks(x, t0 - w, t0 - 1) for x in (a, b)]
                 after = [self._looks(x, t1 + 1, t1 + w) for x in (a, b)]
-                keep = self._mismatch(before[0], after[0]) + self._mismatch(before[1], after[1])
-                swap = self._mismatch(before[0], after[1]) + self._mismatch(before[1], after[0])
-                if keep - swap > self.cfg.offline_margin:
+                # Only what all four windows show: a look one lacks counted zero for either
+                # hypothesis and handed the decision to the others.
+                known = np.isfinite(np.array(before + after)).all(0)
+                if not known.any():
+                    continue
+                before, after = [v[known] for v in before], [v[known] for v in after]
+                keep = self._mismatch(before[0], after[0], known) + self._mismatch(before[1], after[1], known)
+                swap = self._mismatch(before[0], after[1], known) + self._mismatch(before[1], after[0], known)
+                # Exchanged only when the exchange fits too: where neither does, a third player
+                # was in it (a track handed from one to another to a third), not a pair swap.
+                if keep - swap > self.cfg.offline_margin and swap <= self.cfg.offline_swap_fit:
                     at = min(spell, key=lambda h: h[1])[0]
                     self._rename(frames[at:], {a: b, b: a})
                     self.swaps += 1

@@ -150,7 +150,9 @@ class TrackerConfig:
     # offline_lag_s back; a spell of contact between two tracks exchanges their identities when
     # their looks (median log intensity, sigma offline_intensity_sigma, and top, sigma
     # offline_height_sigma_m, over offline_window_s each side, from uncrowded frames) fit each
-    # other's better than their own by offline_margin (chi-square); a track that ended continues as
+    # other's better than their own by offline_margin (chi-square), compared on what all four windows
+    # show, and the exchange fits within offline_swap_fit (13.3: 99 % for four degrees of freedom;
+    # where neither fits, a third player was in it); a track that ended continues as
     # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
     # gap, that looks like it.
     offline: bool = False
@@ -158,6 +160,7 @@ class TrackerConfig:
     offline_window_s: float = setting(3.0, 0.001, math.inf)
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
     offline_margin: float = setting(6.0, 0.0, math.inf)
+    offline_swap_fit: float = setting(13.3, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
     offline_link_max_s: float = setting(4.0, 0.0, math.inf)
