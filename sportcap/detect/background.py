@@ -38,10 +38,12 @@ sweep, and everything in it would be foreground. A still sensor never sees beyon
 but where a player it had learned as background stepped away; a moving one sees beyond it on every
 surface that shifted. A sensor whose returns beyond their cells' background (by the margin) are
 more than `motion_far_share` of those on seen cells, and a tenth of those off the background either
-way, in `motion_sweeps` sweeps running is judged moving from then on: its returns give no
-foreground, and `judgements()` reports it, with how far its sweep then lay from its first (a
-small_gicp GICP registration). A sensor moving over a flat, featureless floor sees the same
-ranges: its motion changes nothing the background uses.
+way, in `motion_sweeps` sweeps running, and whose sweep then lies away from its first (a small_gicp
+GICP registration: 0.05 m or 0.25 degrees) is judged moving from then on: its returns give no
+foreground, and `judgements()` reports it, with that offset. (Beside a corner, players who stood
+on the near sensor's beams in its first sweeps and step off show more than `motion_far_share` of
+its returns beyond the background; its sweep registers where the first lay.) A sensor moving over
+a flat, featureless floor sees the same ranges: its motion changes nothing the background uses.
 
 Memory is a few arrays of the image size per sensor, whatever the length of the log.
 """
@@ -284,6 +286,10 @@ class _Motion:
 
     VOXEL_M = 0.3  # registration resolution: a few thousand points of a 100k-point sweep
     BEYOND_OF_CHANGED = 0.1
+    # A sweep registered this close to the first (a still sensor: about 0.01 m and 0.002 degrees)
+    # has not moved; a tilt of 0.25 degrees shifts a surface 60 m away by 0.26 m, under the
+    # background's margin.
+    STILL_M, STILL_DEG = 0.05, 0.25
 
     def __init__(self, points: np.ndarray, stamp_ns: int):
         self.first = small_gicp.voxelgrid_sampling(
@@ -312,7 +318,6 @@ class _Motion:
         self.run = self.run + 1 if moved else 0
         if self.run < sweeps:
             return False
-        self.moved_ns = stamp_ns
         ok = np.isfinite(points).all(1) & (np.abs(points).sum(1) > 0)
         src, _ = small_gicp.preprocess_points(np.ascontiguousarray(points[ok], np.float64), self.VOXEL_M)
         ref, tree = small_gicp.preprocess_points(self.first, self.VOXEL_M)
@@ -321,7 +326,15 @@ class _Motion:
                 ref, src, tree, np.eye(4), registration_type="GICP", max_correspondence_distance=2.0, max_iterations=50
             ).T_target_source
             angle = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1)))
-            self.offset = (float(np.linalg.norm(T[:3, 3])), float(angle))
+            offset = (float(np.linalg.norm(T[:3, 3])), float(angle))
+            # Players who stood on a beam's cells in the first sweeps and step off show the ground
+            # behind them: near a crowd (the sensor beside a corner) they are more than max_share
+            # of its returns. The sweep still lies where the first did, so it has not moved.
+            if offset[0] < self.STILL_M and offset[1] < self.STILL_DEG:
+                self.run = 0
+                return False
+            self.offset = offset
+        self.moved_ns = stamp_ns
         return True
 
     def report(self) -> dict:
