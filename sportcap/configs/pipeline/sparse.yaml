@@ -4,9 +4,11 @@
 # one point, 0.63 for two), and a detection of 0.3 or more starts, extends and re-finds tracks.
 # On a dense rig these settings gain nothing and a static scene's few-point clutter passes for
 # players; docs/tracking.md has the numbers both ways and the commands. Every key not given
-# here is the default's (configs/pipeline/default.yaml).
+# here is the default's (configs/pipeline/default.yaml). The tracks' predictions split merged
+# players among them as they are: a player of a few points has no upper body to centre them on.
 detector:
   min_points: 1
   confidence_points: 2.0
+  predicted_refine: 0
 tracker:
   high_thresh: 0.3
