@@ -280,8 +280,9 @@ def cluster(
     knows two players are there, and the one behind his partner may show a few points of his
     shoulders and head. Before that split the predictions are moved by up to `predicted_refine`
     k-means steps (lloyd) over the component's points at or above `predicted_refine_min_z_m`: a
-    prediction lagging its player would otherwise cut through him. The peak search is bounded by `split_max_peaks`,
-    `split_max_pairs` and `split_max_pair_m` (see split_seeds, which fills `counts`).
+    prediction lagging its player would otherwise cut through him. The peak search is bounded by
+    `split_max_peaks`, `split_max_pairs` and `split_max_pair_m` (see split_seeds, which fills
+    `counts`).
     """
     M = len(xy)
     if M == 0:

@@ -122,8 +122,9 @@ class TrackerConfig:
     # appearance_min_sep_m of it has none in the frame (a cluster of two players in contact mixes
     # their kits). The squared difference over its spread plus intensity_sigma^2, capped at
     # intensity_chi2_cap, is added to the cost: opponents in contact wear different kits. The cap
-    # (5 sigma) bounds what a part that mixes two kits costs; at 3 sigma (9), as for the height,
-    # position outweighed the kit when two opponents' detections fell nearer each other's tracks.
+    # (5 sigma) bounds what a part that mixes two kits costs; a 3-sigma cap (9), as for the
+    # height, lets position outweigh the kit when opponents' detections fall nearer each other's
+    # tracks.
     intensity_sigma: float = setting(0.1, 0.0001, math.inf)
     intensity_chi2_cap: float = setting(25.0, 0.0, math.inf)
     intensity_smoothing: float = setting(0.1, 0.001, 1.0)
