@@ -169,16 +169,22 @@ def test_a_still_sensor_is_judged_static_and_a_knocked_one_from_the_knock():
     assert 1.3 < j["offset_deg"] < 1.7, j
 
 
-def test_a_crowd_stepping_off_its_first_cells_does_not_make_a_still_sensor_moving():
+def test_a_crowd_stepping_off_its_first_cells_does_not_make_a_still_sensor_moving(monkeypatch):
     # Regression (corner seeds 503, 506, 507, 509, 510, 552, 553): the sensor beside the corner
     # saw the players who stood on its beams in the first sweep step off, and the ground behind
     # them was more than motion_far_share of its returns: it was judged moving at its second
     # sweep and gave no foreground for the rest of the log (player points kept as moving: 0.12
     # instead of 0.97). Its sweep registers where the first lay, so it is still.
-    def crowd(k):
-        step = 0.0 if k == 0 else 0.35
-        return [(3.0 + 0.7 * (i % 3), -5.0 + 0.7 * (i // 3) + step) for i in range(24)]
+    def crowd(k):  # standing in the first sweep; one group steps 0.35 m off at the second, the other at the third
+        first = [(3.0 + 0.7 * (i % 3), -5.0 + 0.7 * (i // 3) + (0.35 if k >= 1 else 0.0)) for i in range(24)]
+        second = [(-3.0 - 0.7 * (i % 3), -5.0 + 0.7 * (i // 3) + (0.35 if k >= 2 else 0.0)) for i in range(21)]
+        return first + second
 
+    import sportcap.detect.background as background
+
+    calls = []
+    align = background.small_gicp.align
+    monkeypatch.setattr(background.small_gicp, "align", lambda *a, **k: calls.append(1) or align(*a, **k))
     bg = RangeBackground()
     for k in range(6):
         pts, ring, who = scene(k * PERIOD, walls=WALLS, people=crowd(k))
@@ -186,7 +192,10 @@ def test_a_crowd_stepping_off_its_first_cells_does_not_make_a_still_sensor_movin
     j = bg.judgements()["corner"]
     assert j["max_beyond_share"] > bg.motion_far_share, j  # the test can fail: the share alone says moving
     assert j["static"] is True, j
-    assert moving[who >= 0].mean() > 0.3  # the players' points that left their first cells
+    assert moving[who >= 0].mean() > 0.3  # the players' points off the cells they stood on
+    # Registered once: the second group's share (above motion_far_share too) is below the one
+    # that registered still.
+    assert len(calls) == 1
 
 
 def test_a_single_sweep_is_not_judged_even_when_replayed_after_a_warm_up():

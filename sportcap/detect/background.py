@@ -42,7 +42,8 @@ way, in `motion_sweeps` sweeps running, and whose sweep then lies away from its 
 GICP registration: 0.05 m or 0.25 degrees) is judged moving from then on: its returns give no
 foreground, and `judgements()` reports it, with that offset. (Beside a corner, players who stood
 on the near sensor's beams in its first sweeps and step off show more than `motion_far_share` of
-its returns beyond the background; its sweep registers where the first lay.) A sensor moving over
+its returns beyond the background; its sweep registers where the first lay, and only a larger share
+is registered again.) A sensor moving over
 a flat, featureless floor sees the same ranges: its motion changes nothing the background uses.
 
 Memory is a few arrays of the image size per sensor, whatever the length of the log.
@@ -300,6 +301,7 @@ class _Motion:
         self.worst_share = 0.0
         self.moved_ns: int | None = None
         self.offset = (0.0, 0.0)
+        self.still_share = 0.0  # the largest share beyond the background of a sweep registered still
 
     def judge(
         self, shares: tuple[float, float] | None, max_share: float, sweeps: int, stamp_ns: int, points: np.ndarray
@@ -314,7 +316,9 @@ class _Motion:
         beyond, nearer = shares
         self.compared += 1
         self.worst_share = max(self.worst_share, beyond)
-        moved = beyond > max_share and beyond > self.BEYOND_OF_CHANGED * (beyond + nearer)
+        # Above a share that registered still: a crowd that keeps stepping off the cells it stood on
+        # is registered once (about 50 ms an OS1-128 sweep), not every sweep.
+        moved = beyond > max(max_share, self.still_share) and beyond > self.BEYOND_OF_CHANGED * (beyond + nearer)
         self.run = self.run + 1 if moved else 0
         if self.run < sweeps:
             return False
@@ -332,6 +336,7 @@ class _Motion:
             # of its returns. The sweep still lies where the first did, so it has not moved.
             if offset[0] < self.STILL_M and offset[1] < self.STILL_DEG:
                 self.run = 0
+                self.still_share = beyond
                 return False
             self.offset = offset
         self.moved_ns = stamp_ns
