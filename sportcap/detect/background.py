@@ -43,8 +43,8 @@ GICP registration: 0.05 m or 0.25 degrees) is judged moving from then on: its re
 foreground, and `judgements()` reports it, with that offset. (Beside a corner, players who stood
 on the near sensor's beams in its first sweeps and step off show more than `motion_far_share` of
 its returns beyond the background; its sweep registers where the first lay, and only a larger share
-is registered again.) A sensor moving over
-a flat, featureless floor sees the same ranges: its motion changes nothing the background uses.
+is registered again.) A sensor moving over a flat, featureless floor sees the same ranges: its
+motion changes nothing the background uses.
 
 Memory is a few arrays of the image size per sensor, whatever the length of the log.
 """
