@@ -107,11 +107,9 @@ class Stitcher:
         ok = np.isfinite(v)
         return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(2)])
 
-    def _mismatch(self, a: np.ndarray, b: np.ndarray, known: np.ndarray | None = None) -> float:
-        """Chi-square between two (2,) looks (0 for a part either lacks), or between their
-        parts `known` ((2,) bool) when given, a and b holding only those."""
+    def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
+        """Chi-square between two (2,) looks (0 for a part either lacks)."""
         s = np.array([self.cfg.offline_intensity_sigma, self.cfg.offline_height_sigma_m])
-        s = s if known is None else s[known]
         r = (a - b) / (np.sqrt(2.0) * s)
         return float(np.nansum(r * r))
 
@@ -145,9 +143,9 @@ class Stitcher:
                 known = np.isfinite(np.array(before + after)).all(0)
                 if not known.any():
                     continue
-                before, after = [v[known] for v in before], [v[known] for v in after]
-                keep = self._mismatch(before[0], after[0], known) + self._mismatch(before[1], after[1], known)
-                swap = self._mismatch(before[0], after[1], known) + self._mismatch(before[1], after[0], known)
+                before, after = ([np.where(known, v, np.nan) for v in looks] for looks in (before, after))
+                keep = self._mismatch(before[0], after[0]) + self._mismatch(before[1], after[1])
+                swap = self._mismatch(before[0], after[1]) + self._mismatch(before[1], after[0])
                 # Exchanged only when the exchange fits too: where neither does, a third player
                 # was in it (a track handed from one to another to a third), not a pair swap.
                 if keep - swap > self.cfg.offline_margin and swap <= self.cfg.offline_swap_fit:
