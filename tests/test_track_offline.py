@@ -105,6 +105,24 @@ def test_offline_pass_decides_a_swap_on_what_all_four_windows_show():
     assert s.swaps == 0  # he stayed dark: 1's change is not 2's doing
 
 
+def test_offline_pass_decides_a_contact_longer_than_its_lag():
+    # Regression (basketball seed 505, 40-53 s): a post-up, two opponents 0.5 m apart for 15 s,
+    # longer than the 12 s the output is held. Its start was given out before it ended, and the
+    # spell was decided again each time the held part's first frame moved on, on looks from
+    # inside the contact: never decided. The looks from before it are kept now: the ids are
+    # exchanged from the first frame still held.
+    frames = []
+    for k in range(300):
+        gap = float(np.clip(0.5 + 0.25 * max(40 - k, k - 190, 0), 0.5, 3.0))
+        ids = (1, 2) if k < 100 else (2, 1)
+        frames.append([state(ids[0], (-gap / 2, 0.0), 1.70, LIGHT), state(ids[1], (gap / 2, 0.0), 1.90, DARK)])
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 1
+    right = [{m[t.track_id]: t.intensity for t in tracks} == {1: LIGHT, 2: DARK} for m, tracks in zip(maps, frames)]
+    wrong = [k for k, r in enumerate(right) if not r]
+    assert wrong == list(range(100, 100 + len(wrong))) and len(wrong) < 10  # those given out by then
+
+
 def test_offline_pass_makes_no_exchange_that_fits_badly():
     # A light and a dark player meet; out of it come a dark track 0.6 m taller than the light one
     # and a light one of a paler kit: the exchange fits far better than keeping, but still badly

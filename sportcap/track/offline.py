@@ -7,17 +7,21 @@ on with the other player's kit intensity and stature. The pass holds the tracker
 
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
-   log intensities and tops, from frames where no other track was that close and its detection
-   held LOOK_POINTS points or more) is compared, on what all four windows show: when
+   log intensities and tops, from frames where no other track was within `offline_clean_m` and
+   its detection held LOOK_POINTS points or more) is compared, on what all four windows show: when
    the two fit each other's past better than their own by `offline_margin` (a chi-square with
    `offline_intensity_sigma` and `offline_height_sigma_m` per median) and fit it within
-   `offline_swap_fit`, their identities are exchanged from the spell's closest approach on.
+   `offline_swap_fit`, their identities are exchanged from the spell's closest approach on (or
+   from the first frame still held, for a spell longer than the lag). A spell is decided once
+   its after-window is in, on frames that may already have been given out: the pass keeps
+   `offline_history_s` of them for that.
 2. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
    `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
    in between (and a metre), are one player when they look alike: tracklet stitching, the ends
    and starts in the buffer assigned to each other by least cost (Hungarian).
 
-Memory holds offline_lag_s of frames, whatever the length of the log. Track ids come out as the
+Memory holds offline_history_s of frames (their ids, positions and looks; the items only for
+the offline_lag_s not yet given out), whatever the length of the log. Track ids come out as the
 first tracklet of each player had them; a stitched one's own id is not used again.
 """
 
@@ -56,7 +60,10 @@ class Stitcher:
         self.cfg = config
         self._pushed = 0
         self._step_ns = 100_000_000  # the frames' period, read from them
+        # The last offline_history_s of frames; the last _held of them not yet given out. Those
+        # given out keep their ids but still show what each player looked like and whom he met.
         self._frames: deque[_Frame] = deque()
+        self._held = 0
         self._map: dict[int, int] = {}  # online id -> offline id, for the frames to come
         self._decided: set[tuple[int, int, int]] = set()
         self._linked: set[int] = set()  # offline ids continued under another's
@@ -74,7 +81,8 @@ class Stitcher:
         pairs = np.argwhere(np.triu(near, 1))
         if self._frames:
             self._step_ns = int(stamp_ns) - self._frames[-1].stamp
-        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~near.any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item))
+        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~(d < self.cfg.offline_clean_m).any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item))
+        self._held += 1
         self._pushed += 1
         if self._pushed % self.EVERY == 0:  # nothing is urgent: the frames are held for seconds
             self._decide(force=False)
@@ -87,9 +95,17 @@ class Stitcher:
 
     def _emit(self, before_ns: int | None) -> list[tuple[object, dict[int, int]]]:
         done = []
-        while self._frames and (before_ns is None or self._frames[0].stamp < before_ns):
-            f = self._frames.popleft()
+        while self._held and (before_ns is None or self._frames[-self._held].stamp < before_ns):
+            f = self._frames[-self._held]
             done.append((f.item, dict(zip(f.raw.tolist(), f.out.tolist()))))
+            f.item = None
+            self._held -= 1
+        keep, trimmed = round(self.cfg.offline_history_s * 1e9), False
+        while len(self._frames) > self._held and self._frames[0].stamp < self._frames[-1].stamp - keep:
+            self._frames.popleft()
+            trimmed = True
+        if trimmed:  # the spells that began before what is kept are forgotten
+            self._decided = {k for k in self._decided if k[2] < 0 or k[2] >= self._frames[0].stamp}
         return done
 
     # --- decisions over the held frames ---------------------------------------------------------
@@ -118,7 +134,7 @@ class Stitcher:
         frames = list(self._frames)
         if not frames:
             return False
-        newest, oldest = frames[-1].stamp, frames[0].stamp
+        newest = frames[-1].stamp
         w = round(self.cfg.offline_window_s * 1e9)
         spells: dict[tuple[int, int], list[tuple[int, float]]] = {}
         for k, f in enumerate(frames):
@@ -130,9 +146,7 @@ class Stitcher:
                 key = (a, b, frames[k0].stamp)
                 if key in self._decided:
                     continue
-                # decided once its after-window is in, or before its first frames are given out
-                ripe = frames[k1].stamp + w <= newest or frames[k0].stamp <= oldest + 2 * self.EVERY * self._step_ns
-                if not (ripe or force):
+                if frames[k1].stamp + w > newest and not force:  # decided once its after-window is in
                     continue
                 self._decided.add(key)
                 t0, t1 = frames[k0].stamp, frames[k1].stamp
@@ -149,15 +163,14 @@ class Stitcher:
                 # Exchanged only when the exchange fits too: where neither does, a third player
                 # was in it (a track handed from one to another to a third), not a pair swap.
                 if keep - swap > self.cfg.offline_margin and swap <= self.cfg.offline_swap_fit:
-                    at = min(spell, key=lambda h: h[1])[0]
-                    self._rename(frames[at:], {a: b, b: a})
+                    self._rename(min(spell, key=lambda h: h[1])[0], {a: b, b: a})
                     self.swaps += 1
                     return True
         return False
 
     def _link(self, force: bool) -> bool:
         """Stitch ended tracks to later-started ones; True if any."""
-        frames = list(self._frames)
+        frames = list(self._frames)[len(self._frames) - self._held:]
         if not frames:
             return False
         cfg = self.cfg
@@ -191,7 +204,7 @@ class Stitcher:
         rows, cols = linear_sum_assignment(np.where(ok, cost, 1e9))
         pairs = [(ended[r], started[c]) for r, c in zip(rows, cols) if ok[r, c]]
         for e, s in pairs:
-            self._rename(frames, {s: e})
+            self._rename(0, {s: e})
             self._linked.add(s)
             self.links += 1
         for i, e in enumerate(ended):  # a pair looked at once is not looked at again
@@ -200,9 +213,10 @@ class Stitcher:
                     self._decided.add((e, s, -1))
         return bool(pairs)
 
-    def _rename(self, frames: list[_Frame], rename: dict[int, int]) -> None:
-        """Offline ids renamed in these frames and in the frames to come."""
-        for f in frames:
+    def _rename(self, start: int, rename: dict[int, int]) -> None:
+        """Offline ids renamed from frame `start` of those kept (or the first held, if later) on,
+        and in the frames to come."""
+        for f in list(self._frames)[max(start, len(self._frames) - self._held):]:
             f.out = np.array([rename.get(int(o), int(o)) for o in f.out], np.int64)
         self._map = {r: rename.get(o, o) for r, o in self._map.items()}
 

@@ -152,16 +152,20 @@ class TrackerConfig:
     # The offline pass (sportcap.track.offline; `sportcap process --offline`): the output held
     # offline_lag_s back; a spell of contact between two tracks exchanges their identities when
     # their looks (median log intensity, sigma offline_intensity_sigma, and top, sigma
-    # offline_height_sigma_m, over offline_window_s each side, from uncrowded frames) fit each
+    # offline_height_sigma_m, over offline_window_s each side, from frames where no other track is
+    # within offline_clean_m: at 1 m a basketball player was rarely clean) fit each
     # other's better than their own by offline_margin (chi-square), compared on what all four windows
     # show, and the exchange fits within offline_swap_fit (13.3: 99 % for four degrees of freedom;
     # where neither fits, a third player was in it); a track that ended continues as
     # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
-    # gap, that looks like it.
+    # gap, that looks like it. Decisions see offline_history_s of frames, those given out too (a
+    # spell longer than the lag is decided on the looks from before it).
     offline: bool = False
     offline_lag_s: float = setting(12.0, 0.001, math.inf)
+    offline_history_s: float = setting(30.0, 0.0, math.inf)
     offline_window_s: float = setting(3.0, 0.001, math.inf)
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
+    offline_clean_m: float = setting(0.7, 0.0, math.inf)
     offline_margin: float = setting(6.0, 0.0, math.inf)
     offline_swap_fit: float = setting(13.3, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
