@@ -61,6 +61,24 @@ def state(tid, xy, top=1.8, intensity=LIGHT, n=60):
                       0, (), top, intensity)
 
 
+def test_a_kit_is_not_learned_in_contact():
+    # Regression (basketball seed 503, 18.9-24.8 s): a post-up, two opponents 0.45 m apart for 6 s,
+    # each split part holding some of the other's kit. Both tracks had a detection of their own,
+    # so both learned from the mix: the light track's kit drifted towards the dark one and lost
+    # its player when they parted. Nothing is learned while another track is that close.
+    rng = np.random.default_rng(0)
+    mixed = np.exp(0.5 * (np.log(LIGHT) + np.log(DARK)))  # each part: half of each kit
+    tracker = Tracker()
+    for k in range(150):
+        apart = not 30 <= k < 90
+        gap = 3.0 if apart else 0.45
+        kits = np.array([LIGHT, DARK]) if apart else np.array([mixed, mixed])
+        tracker.update(detections(k, np.array([[-gap / 2, 0.0], [gap / 2, 0.0]]), kits, rng, noise=0.02))
+        if k == 89:
+            learned = {t.track_id: t.intensity.mean for t in tracker._tracks}
+    assert np.allclose(sorted(learned.values()), np.log([DARK, LIGHT]), atol=0.05), learned
+
+
 def run_stitcher(frames, cfg=None):
     """Stitcher output: per frame {online id: offline id}."""
     s = Stitcher(cfg or TrackerConfig(offline=True))

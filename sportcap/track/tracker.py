@@ -118,9 +118,9 @@ class TrackerConfig:
     height_rate_sigma: float = setting(0.05, 0.0, math.inf)
     height_chi2_cap: float = setting(9.0, 0.0, math.inf)
     # Kit and skin: each track's log median intensity (reflectivity), learned slowly (exponential
-    # smoothing intensity_smoothing) from detections of its own, not while a track within
-    # appearance_min_sep_m of it has none in the frame (a cluster of two players in contact mixes
-    # their kits). The squared difference over its spread plus intensity_sigma^2, capped at
+    # smoothing intensity_smoothing) from detections of its own, not while another track is within
+    # appearance_min_sep_m of it (players in contact mix their kits, in one cluster or split).
+    # The squared difference over its spread plus intensity_sigma^2, capped at
     # intensity_chi2_cap, is added to the cost: opponents in contact wear different kits. The cap
     # (5 sigma) bounds what a part that mixes two kits costs; a 3-sigma cap (9), as for the
     # height, lets position outweigh the kit when opponents' detections fall nearer each other's
@@ -254,12 +254,14 @@ class Tracker:
         matched = m_known + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
-        # What a track looks like is learned from a detection of his own: not while a track
-        # within appearance_min_sep_m of it has none this frame (one cluster of two players in
-        # contact mixes their kits; split in two, each part is mostly one player's).
-        unseen = np.array([t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)
-        for trk, j in matched:
-            if not (np.linalg.norm(unseen - det.position[j, :2], axis=1) < cfg.appearance_min_sep_m).any():
+        # What a track looks like is learned from a detection of his own: not while another track
+        # is within appearance_min_sep_m of it. One cluster of two players in contact mixes their
+        # kits, and a split of it gives each part some of the other's: over a 6 s post-up a
+        # track's kit drifted half way to his opponent's and lost him when they parted.
+        where = np.array([det.position[j, :2] for _, j in matched] + [t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)
+        for k, (trk, j) in enumerate(matched):
+            near = np.linalg.norm(where - det.position[j, :2], axis=1) < cfg.appearance_min_sep_m
+            if near.sum() - near[k] == 0:
                 trk.intensity.update(_log_intensity(det.intensity[j:j + 1])[0], cfg.intensity_smoothing)
         # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
         # the one a confirmed track explains at its own time starts no second track.
