@@ -185,6 +185,29 @@ def test_two_players_half_a_metre_apart_split_by_head_peaks():
     assert len(find_players(pts, DetectorConfig(peak_split=False)).detections.n_points) == 1
 
 
+def test_two_players_linked_by_their_arms_split_at_the_gap_between_them():
+    # Regression (corner seed 504, first frames): two players 0.8-0.95 m apart, arms up towards
+    # each other at shoulder height, their cells linked into one cluster. Beside each head the
+    # corridor between them held arms a few cm below it, too shallow a dip, and its empty middle
+    # was no evidence: born one track, they traded ids when they parted. A sensor that sees each
+    # head with peak_gap_points points and nothing over peak_gap_m between them sees two bodies.
+    rng = np.random.default_rng(1)
+
+    def braced(cx, toward):
+        arm = np.stack(np.meshgrid(np.linspace(0.1, 0.2, 6), np.linspace(-0.05, 0.05, 4), np.linspace(1.62, 1.7, 3)), -1)
+        arm = arm.reshape(-1, 3) * [toward, 1, 1] + [cx, 0, 0]
+        return np.concatenate([person(cx, 0.0, rng=rng), arm])
+
+    for _ in range(5):
+        pts = np.concatenate([braced(0.0, 1), braced(0.8, -1)])
+        d = find_players(pts, DetectorConfig()).detections
+        assert len(d.n_points) == 2 and np.allclose(np.sort(d.position[:, 0]), [0.0, 0.8], atol=0.05)
+        assert len(find_players(pts, DetectorConfig(peak_gap_m=10.0)).detections.n_points) == 1  # can fail
+    # a far player is two scan lines 0.4 m apart, a few points each, with nothing between: one
+    lines = [np.column_stack([np.full(6, x), np.zeros(6), np.linspace(0.2, top, 6)]) for x, top in ((0.0, 1.75), (0.4, 1.7))]
+    assert len(find_players(np.concatenate(lines), DetectorConfig()).detections.n_points) == 1
+
+
 def test_raised_arm_is_not_a_second_player():
     t = RNG.uniform(0, 1, 150)
     arm = np.column_stack([0.2 + 0.3 * t, RNG.normal(0, 0.03, 150), 1.45 + 0.7 * t])  # hand 2.15 m, 0.5 m out

@@ -107,15 +107,18 @@ def height_peaks(r: Raster, radius_cells: int, min_z: float) -> np.ndarray:
 
 
 def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b: np.ndarray, head_r: float,
-             step: float, sensors: np.ndarray) -> float:
+             step: float, sensors: np.ndarray, gap_m: float = 0.2, gap_points: int = 8) -> float:
     """The deepest dip any one sensor sees between two heads at ground-plane points a, b (2,).
 
     For each sensor in `sensors`: its highest points within `head_r` of a and of b, and the
     highest of its points in each `step`-long bin of the corridor (2 head_r wide) between them;
-    the dip is the lower head minus the lowest bin that holds points. An empty corridor is no
-    evidence (a far sensor's scan lines are 0.2-0.4 m apart), nor are heads that one sensor does
-    not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points (only those
-    within head_r of the segment's bounding box count; none: -inf).
+    the dip is the lower head minus the lowest bin that holds points. Where the sensor sees each
+    head with `gap_points` points or more and the corridor has no points over `gap_m` of its
+    length, the dip goes to the floor (the lower head's height): the gap between two bodies
+    that their arms or hips link into one cluster. A far sensor's scan lines are 0.2-0.4 m
+    apart, so an empty stretch is no evidence where a head shows fewer points, nor are heads that
+    one sensor does not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points
+    (only those within head_r of the segment's bounding box count; none: -inf).
     """
     if len(z) == 0:
         return -np.inf
@@ -132,23 +135,34 @@ def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b
     for s in sensors:  # a handful: a loop beats per-sensor scatters at a few hundred points
         on = sensor == s
         m = on & mid
-        if not (m.any() and (on & na).any() and (on & nb).any()):
+        if not ((on & na).any() and (on & nb).any()):
             continue
         prof = np.full(nbins, -np.inf)
         np.maximum.at(prof, bins[m], z[m])
-        best = max(best, min(z[on & na].max(), z[on & nb].max()) - prof[np.isfinite(prof)].min())
+        heads = min(z[on & na].max(), z[on & nb].max())
+        if min((on & na).sum(), (on & nb).sum()) >= gap_points and _longest_empty(prof) * step >= gap_m:
+            best = max(best, heads)
+        elif m.any():
+            best = max(best, heads - prof[np.isfinite(prof)].min())
     return float(best)
+
+
+def _longest_empty(prof: np.ndarray) -> int:
+    """The longest run of bins without points (-inf) in a (B,) profile."""
+    edges = np.diff(np.concatenate([[0], np.isneginf(prof).astype(np.int8), [0]]))
+    return int((np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)).max(initial=0))
 
 
 def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, comp: np.ndarray,
                 min_sensor_points: int, min_sep_m: float, min_dip_m: float, head_r: float, max_peaks: int = 24,
-                max_pairs: int = 200, max_pair_m: float = 1.5, counts: dict | None = None) -> dict[int, np.ndarray]:
+                max_pairs: int = 200, max_pair_m: float = 1.5, counts: dict | None = None, gap_m: float = 0.2,
+                gap_points: int = 8) -> dict[int, np.ndarray]:
     """Ground-plane positions (S, 2), S >= 2, of the heads of each component that holds more than one.
 
     Only a component that some sensor sees with `min_sensor_points` points can be split: a far
     player is a few scan lines whose tops look like heads. Its peaks are taken highest first, and
     one is kept if, against every kept one, it is `min_sep_m` away and one sensor sees a dip of
-    `min_dip_m` between them (see head_dip). One sensor sees a player at one instant, while
+    `min_dip_m` between them (see head_dip, with `gap_m` and `gap_points`). One sensor sees a player at one instant, while
     unsynchronised sensors see a runner at places up to a metre apart: heads that only different
     sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
 
@@ -198,7 +212,8 @@ def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sen
                 lo, hi = np.minimum(pxy[i], pxy[j]) - head_r, np.maximum(pxy[i], pxy[j]) + head_r
                 near = idx[np.searchsorted(x_sorted, lo[0]):np.searchsorted(x_sorted, hi[0], side="right")]
                 near = near[(xy[near, 1] >= lo[1]) & (xy[near, 1] <= hi[1])]
-                if head_dip(xy[near], z[near], sensor[near], pxy[j], pxy[i], head_r, r.cell_m, views) < min_dip_m:
+                if head_dip(xy[near], z[near], sensor[near], pxy[j], pxy[i], head_r, r.cell_m, views,
+                            gap_m, gap_points) < min_dip_m:
                     apart = False
                     break
             if cut:
@@ -249,6 +264,8 @@ def cluster(
     peak_min_sep_m: float = 0.35,
     peak_min_dip_m: float = 0.15,
     head_radius_m: float = 0.15,
+    peak_gap_m: float = 0.2,
+    peak_gap_points: int = 8,
     split_min_points: int = 30,
     split_max_peaks: int = 24,
     split_max_pairs: int = 200,
@@ -268,7 +285,8 @@ def cluster(
     one sensor): (M,) int32 cluster per point, count.
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
-    separated height peaks (see split_seeds) is split among its peaks; one with two or more (K, 2)
+    separated height peaks (see split_seeds; `peak_gap_m`, `peak_gap_points`: head_dip's gap_m,
+    gap_points) is split among its peaks; one with two or more (K, 2)
     `predicted` positions (within `predicted_radius_m`), at least as many as the parts its peaks
     gave, and that reaches `predicted_min_extent_m` along the line through the two farthest apart
     (one body does not), is split among those instead, by the nearest, if that gives as many parts:
@@ -303,7 +321,7 @@ def cluster(
         sensor = np.zeros(M, np.int64) if sensor is None else sensor.astype(np.int64)
         peaks = split_seeds(r, height_peaks(r, radius, peak_min_z_m), xy, z, sensor, comp, split_min_points,
                             peak_min_sep_m, peak_min_dip_m, head_radius_m, split_max_peaks, split_max_pairs,
-                            split_max_pair_m, counts)
+                            split_max_pair_m, counts, peak_gap_m, peak_gap_points)
         for k, seeds in peaks.items():
             idx = members(k)
             parts[k] = voronoi(xy[idx], z[idx], seeds, max(int(np.ceil(part_min_fraction * len(idx))), 1),

@@ -85,7 +85,10 @@ class DetectorConfig:
     # Splitting players in contact by height peaks: a peak is the highest cell within peak_radius_m
     # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
     # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
-    # head_radius_m). Only clusters that one sensor sees with split_min_points points are split; each
+    # head_radius_m), or sees each head with peak_gap_points points and no points over peak_gap_m
+    # between them (two bodies that arms or hips link: in the first frames of a corner, before
+    # any track predicts them, such pairs were born as one track). Only clusters that one sensor
+    # sees with split_min_points points are split; each
     # part keeps part_min_fraction of the points and one below part_max_bottom_m (legs: a part
     # without is an arm or a shoulder). The search is bounded (a vegetated slope is one cluster of
     # thousands of points and hundreds of peaks): a cluster offers its split_max_peaks highest peaks,
@@ -98,6 +101,8 @@ class DetectorConfig:
     peak_min_sep_m: float = setting(0.35, 0.0, math.inf)
     peak_min_dip_m: float = setting(0.15, 0.0, math.inf)
     head_radius_m: float = setting(0.15, 0.01, 1.0)
+    peak_gap_m: float = setting(0.2, 0.0, math.inf)
+    peak_gap_points: int = setting(8, 1, math.inf)
     split_min_points: int = setting(30, 0, math.inf)
     split_max_peaks: int = setting(24, 2, math.inf)
     split_max_pairs: int = setting(200, 0, math.inf)
@@ -242,6 +247,7 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         points[:, :2].astype(np.float64), points[:, 2], sensor, cell_m=cfg.cell_m, link_m=cfg.link_m,
         peak_split=cfg.peak_split, peak_radius_m=cfg.peak_radius_m, peak_min_z_m=cfg.peak_min_z_m,
         peak_min_sep_m=cfg.peak_min_sep_m, peak_min_dip_m=cfg.peak_min_dip_m, head_radius_m=cfg.head_radius_m,
+        peak_gap_m=cfg.peak_gap_m, peak_gap_points=cfg.peak_gap_points,
         split_min_points=cfg.split_min_points, split_max_peaks=cfg.split_max_peaks,
         split_max_pairs=cfg.split_max_pairs, split_max_pair_m=cfg.split_max_pair_m, part_min_fraction=cfg.part_min_fraction,
         part_max_bottom_m=cfg.part_max_bottom_m, predicted=predicted,
