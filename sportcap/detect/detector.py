@@ -86,7 +86,7 @@ class DetectorConfig:
     # and at least peak_min_z_m high (crouching players count); two peaks are two players if they
     # are peak_min_sep_m apart and one sensor sees a dip of peak_min_dip_m between them (heads within
     # head_radius_m), or sees each head with peak_gap_points points and no points over peak_gap_m
-    # between them (two bodies that arms or hips link: in the first frames of a corner, before
+    # between them (two bodies that arms or shoulders link: in the first frames of a corner, before
     # any track predicts them, such pairs were born as one track). Only clusters that one sensor
     # sees with split_min_points points are split; each
     # part keeps part_min_fraction of the points and one below part_max_bottom_m (legs: a part
