@@ -166,7 +166,7 @@ class TrackerConfig:
     offline_window_s: float = setting(3.0, 0.001, math.inf)
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
     offline_clean_m: float = setting(0.7, 0.0, math.inf)
-    offline_margin: float = setting(6.0, 0.0, math.inf)
+    offline_margin: float = setting(5.0, 0.0, math.inf)
     offline_swap_fit: float = setting(13.3, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
