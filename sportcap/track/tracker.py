@@ -258,11 +258,13 @@ class Tracker:
         # is within appearance_min_sep_m of it. One cluster of two players in contact mixes their
         # kits, and a split of it gives each part some of the other's: over a 6 s post-up a
         # track's kit drifted half way to his opponent's and lost him when they parted.
-        where = np.array([det.position[j, :2] for _, j in matched] + [t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)
-        for k, (trk, j) in enumerate(matched):
-            near = np.linalg.norm(where - det.position[j, :2], axis=1) < cfg.appearance_min_sep_m
-            if near.sum() - near[k] == 0:
-                trk.intensity.update(_log_intensity(det.intensity[j:j + 1])[0], cfg.intensity_smoothing)
+        mine = np.array([j for _, j in matched], np.int64)
+        where = np.concatenate([det.position[mine, :2], np.array([t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)])
+        crowded = (np.linalg.norm(where[:len(mine), None] - where[None], axis=-1) < cfg.appearance_min_sep_m).sum(1) > 1
+        seen = _log_intensity(det.intensity[mine])
+        for (trk, _), x, c in zip(matched, seen.tolist(), crowded.tolist()):
+            if not c:
+                trk.intensity.update(x, cfg.intensity_smoothing)
         # A runner that two sensors see far apart in time gives two clusters up to a metre apart:
         # the one a confirmed track explains at its own time starts no second track.
         confirmed = [t for t, _ in matched if t.state == CONFIRMED]
