@@ -192,6 +192,7 @@ def test_a_crowd_stepping_off_its_first_cells_does_not_make_a_still_sensor_movin
     j = bg.judgements()["corner"]
     assert j["max_beyond_share"] > bg.motion_far_share, j  # the test can fail: the share alone says moving
     assert j["static"] is True, j
+    assert j["offset_m"] < 0.05 and j["offset_deg"] < 0.25, j  # what the registration measured: still
     assert moving[who >= 0].mean() > 0.3  # the players' points off the cells they stood on
     # Registered once: the second group's share (above motion_far_share too) is below the one
     # that registered still.

@@ -330,15 +330,14 @@ class _Motion:
                 ref, src, tree, np.eye(4), registration_type="GICP", max_correspondence_distance=2.0, max_iterations=50
             ).T_target_source
             angle = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1)))
-            offset = (float(np.linalg.norm(T[:3, 3])), float(angle))
+            self.offset = (float(np.linalg.norm(T[:3, 3])), float(angle))  # reported, still or not
             # Players who stood on a beam's cells in the first sweeps and step off show the ground
             # behind them: near a crowd (the sensor beside a corner) they are more than max_share
             # of its returns. The sweep still lies where the first did, so it has not moved.
-            if offset[0] < self.STILL_M and offset[1] < self.STILL_DEG:
+            if self.offset[0] < self.STILL_M and self.offset[1] < self.STILL_DEG:
                 self.run = 0
                 self.still_share = beyond
                 return False
-            self.offset = offset
         self.moved_ns = stamp_ns
         return True
 
