@@ -170,7 +170,7 @@ class TrackerConfig:
     offline_swap_fit: float = setting(13.3, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
-    offline_link_max_s: float = setting(4.0, 0.0, math.inf)
+    offline_link_max_s: float = setting(8.0, 0.0, math.inf)
     offline_link_speed_mps: float = setting(7.0, 0.0, math.inf)
 
 
