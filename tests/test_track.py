@@ -261,6 +261,28 @@ def test_refound_track_velocity_with_oc_reupdate():
     assert np.sum(err_plain > err_oru) >= 7
 
 
+def test_a_lost_track_does_not_take_a_player_metres_away():
+    # Regression (corner seed 554, 6.1 s): a track lost for 0.7 s in the box took the detection of
+    # a player 4.9 m from where it was last seen: at 4 m/s of gate growth a coasted track reached
+    # 5.3 m, and its covariance let the chi-square gate pass. A walks at 1 m/s and is hidden from
+    # 2 s to 3.5 s; B, untracked behind others until then, shows up 4.5 m ahead of A at 2.7 s.
+    def ids_of(cfg):
+        tracker, out = Tracker(cfg), {}
+        for k in range(45):
+            t = k * 0.1
+            a = [] if 20 <= k < 35 else [[t, 0.0]]
+            b = [[2.7 + 4.5, 0.0]] if k >= 27 else []
+            for s in tracker.update(frame(k * STEP_NS, a + b)):
+                if s.time_since_update_s == 0.0:
+                    out.setdefault(s.track_id, []).append(round(float(s.position[0]) > 5.0))
+        return out
+
+    ids = ids_of(TrackerConfig())
+    assert len(ids) == 2 and sorted(set(v) for v in ids.values()) == [{0}, {1}], ids  # A re-found, B his own
+    ids = ids_of(TrackerConfig(lost_gate_growth_mps=4.0))
+    assert any(set(v) == {0, 1} for v in ids.values()), ids  # the test can fail: A's track took B
+
+
 def test_irregular_timestamps_and_empty_frame():
     rng = np.random.default_rng(5)
     start = rng.uniform(-30, 30, (5, 2))

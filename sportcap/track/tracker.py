@@ -88,10 +88,11 @@ class TrackerConfig:
     # for 2 dof; at 9.21 = 99% the 1% of true detections left out, mostly while a player
     # accelerates hard, cost identities), and a hard distance gate that widens by
     # lost_gate_growth_mps per second a track has coasted (a hidden player may stop or turn), up to
-    # lost_gate_max_m.
+    # lost_gate_max_m. The coasted covariance already widens the chi-square gate; at 4 m/s a track
+    # lost for 0.7 s in a corner's box took a player 4.9 m from where it was last seen.
     chi2_gate: float = setting(11.83, 0.001, math.inf)
     gate_m: float = setting(2.5, 0.001, math.inf)
-    lost_gate_growth_mps: float = setting(4.0, 0.0, math.inf)
+    lost_gate_growth_mps: float = setting(1.0, 0.0, math.inf)
     lost_gate_max_m: float = setting(10.0, 0.001, math.inf)
     # Life cycle: a new track is confirmed after min_hits matched frames within its first
     # confirm_window frames and deleted as soon as that is out of reach (confirm_window = min_hits:
