@@ -115,7 +115,7 @@ def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b
     the dip is the lower head minus the lowest bin that holds points. Where the sensor sees each
     head with `gap_points` points or more and the corridor has no points over `gap_m` of its
     length, the dip goes to the floor (the lower head's height): the gap between two bodies
-    that their arms or hips link into one cluster. A far sensor's scan lines are 0.2-0.4 m
+    that their arms or shoulders link into one cluster. A far sensor's scan lines are 0.2-0.4 m
     apart, so an empty stretch is no evidence where a head shows fewer points, nor are heads that
     one sensor does not both see. xy (M, 2), z (M,), sensor (M,) small ints: the cluster's points
     (only those within head_r of the segment's bounding box count; none: -inf).
@@ -162,9 +162,9 @@ def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sen
     Only a component that some sensor sees with `min_sensor_points` points can be split: a far
     player is a few scan lines whose tops look like heads. Its peaks are taken highest first, and
     one is kept if, against every kept one, it is `min_sep_m` away and one sensor sees a dip of
-    `min_dip_m` between them (see head_dip, with `gap_m` and `gap_points`). One sensor sees a player at one instant, while
-    unsynchronised sensors see a runner at places up to a metre apart: heads that only different
-    sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
+    `min_dip_m` between them (see head_dip, with `gap_m` and `gap_points`). One sensor sees a
+    player at one instant, while unsynchronised sensors see a runner at places up to a metre
+    apart: heads that only different sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
 
     Cost: a vegetated slope is one component of thousands of points with hundreds of peaks, and
     the search is quadratic in its peaks. So a component offers at most its `max_peaks` highest
@@ -286,8 +286,7 @@ def cluster(
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
     separated height peaks (see split_seeds; `peak_gap_m`, `peak_gap_points`: head_dip's gap_m,
-    gap_points) is split among its peaks; one with two or more (K, 2)
-    `predicted` positions (within `predicted_radius_m`), at least as many as the parts its peaks
+    gap_points) is split among its peaks; one with two or more (K, 2) `predicted` positions (within `predicted_radius_m`), at least as many as the parts its peaks
     gave, and that reaches `predicted_min_extent_m` along the line through the two farthest apart
     (one body does not), is split among those instead, by the nearest, if that gives as many parts:
     a hand held out or up beside the head passes for a second head, and a peak split of a pair in

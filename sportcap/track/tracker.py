@@ -258,7 +258,7 @@ class Tracker:
         # What a track looks like is learned from a detection of his own: not while another track
         # is within appearance_min_sep_m of it. One cluster of two players in contact mixes their
         # kits, and a split of it gives each part some of the other's: over a 6 s post-up a
-        # track's kit drifted half way to his opponent's and lost him when they parted.
+        # track's kit drifted towards his opponent's and lost him when they parted.
         mine = np.array([j for _, j in matched], np.int64)
         where = np.concatenate([det.position[mine, :2], np.array([t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)])
         crowded = (np.linalg.norm(where[:len(mine), None] - where[None], axis=-1) < cfg.appearance_min_sep_m).sum(1) > 1
