@@ -286,9 +286,10 @@ def cluster(
 
     A linked component that a sensor sees with `split_min_points` points and that has two or more
     separated height peaks (see split_seeds; `peak_gap_m`, `peak_gap_points`: head_dip's gap_m,
-    gap_points) is split among its peaks; one with two or more (K, 2) `predicted` positions (within `predicted_radius_m`), at least as many as the parts its peaks
-    gave, and that reaches `predicted_min_extent_m` along the line through the two farthest apart
-    (one body does not), is split among those instead, by the nearest, if that gives as many parts:
+    gap_points) is split among its peaks; one with two or more (K, 2) `predicted` positions
+    (within `predicted_radius_m`), at least as many as the parts its peaks gave, and that reaches
+    `predicted_min_extent_m` along the line through the two farthest apart (one body does not), is
+    split among those instead, by the nearest, if that gives as many parts:
     a hand held out or up beside the head passes for a second head, and a peak split of a pair in
     contact then cuts the wrong way (a body and an arm) where the tracks know two bodies. A part of
     a peak split keeps at least `part_min_fraction` of the component's points and one below
