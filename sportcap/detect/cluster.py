@@ -134,13 +134,13 @@ def head_dip(xy: np.ndarray, z: np.ndarray, sensor: np.ndarray, a: np.ndarray, b
     best = -np.inf
     for s in sensors:  # a handful: a loop beats per-sensor scatters at a few hundred points
         on = sensor == s
-        m = on & mid
-        if not ((on & na).any() and (on & nb).any()):
+        m, ha, hb = on & mid, on & na, on & nb
+        if not (ha.any() and hb.any()):
             continue
         prof = np.full(nbins, -np.inf)
         np.maximum.at(prof, bins[m], z[m])
-        heads = min(z[on & na].max(), z[on & nb].max())
-        if min((on & na).sum(), (on & nb).sum()) >= gap_points and _longest_empty(prof) * step >= gap_m:
+        heads = min(z[ha].max(), z[hb].max())
+        if min(ha.sum(), hb.sum()) >= gap_points and _longest_empty(prof) * step >= gap_m:
             best = max(best, heads)
         elif m.any():
             best = max(best, heads - prof[np.isfinite(prof)].min())
@@ -164,7 +164,8 @@ def split_seeds(r: Raster, peaks: np.ndarray, xy: np.ndarray, z: np.ndarray, sen
     one is kept if, against every kept one, it is `min_sep_m` away and one sensor sees a dip of
     `min_dip_m` between them (see head_dip, with `gap_m` and `gap_points`). One sensor sees a
     player at one instant, while unsynchronised sensors see a runner at places up to a metre
-    apart: heads that only different sensors see are not two players. xy (M, 2), z (M,), sensor (M,), comp (M,): all points.
+    apart: heads that only different sensors see are not two players. xy (M, 2), z (M,), sensor
+    (M,), comp (M,): all points.
 
     Cost: a vegetated slope is one component of thousands of points with hundreds of peaks, and
     the search is quadratic in its peaks. So a component offers at most its `max_peaks` highest

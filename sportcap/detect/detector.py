@@ -89,11 +89,12 @@ class DetectorConfig:
     # between them (two bodies that arms or shoulders link: in the first frames of a corner, before
     # any track predicts them, such pairs were born as one track). Only clusters that one sensor
     # sees with split_min_points points are split; each part keeps part_min_fraction of the points
-    # and one below part_max_bottom_m (legs: a part without is an arm or a shoulder). The search is bounded (a vegetated slope is one cluster of
-    # thousands of points and hundreds of peaks): a cluster offers its split_max_peaks highest peaks,
-    # peaks more than split_max_pair_m apart need no dip (one body reaches less far), and a frame
-    # evaluates at most split_max_pairs pairs, the smallest clusters first (22 players in a corner
-    # need at most about 25); a cluster beyond that budget is not split by its peaks.
+    # and one below part_max_bottom_m (legs: a part without is an arm or a shoulder). The search is
+    # bounded (a vegetated slope is one cluster of thousands of points and hundreds of peaks): a
+    # cluster offers its split_max_peaks highest peaks, peaks more than split_max_pair_m apart need
+    # no dip (one body reaches less far), and a frame evaluates at most split_max_pairs pairs, the
+    # smallest clusters first (22 players in a corner need at most about 25); a cluster beyond that
+    # budget is not split by its peaks.
     peak_split: bool = True
     peak_radius_m: float = setting(0.25, 0.01, 2.0)
     peak_min_z_m: float = setting(0.7, 0.0, math.inf)

@@ -43,7 +43,7 @@ class _Frame:
     out: np.ndarray    # (K,) the ids given out (changed by the pass while the frame is held)
     xy: np.ndarray     # (K, 2)
     look: np.ndarray   # (K, 2) log median intensity and top of this frame's detection (NaN: none)
-    clean: np.ndarray  # (K,) bool: no other track within the contact distance
+    clean: np.ndarray  # (K,) bool: no other track within offline_clean_m
     pairs: np.ndarray  # (C, 2) rows of tracks in contact, (C,) their distance
     dist: np.ndarray
     item: object
@@ -59,7 +59,6 @@ class Stitcher:
     def __init__(self, config: TrackerConfig):
         self.cfg = config
         self._pushed = 0
-        self._step_ns = 100_000_000  # the frames' period, read from them
         # The last offline_history_s of frames; the last _held of them not yet given out. Those
         # given out keep their ids but still show what each player looked like and whom he met.
         self._frames: deque[_Frame] = deque()
@@ -79,9 +78,8 @@ class Stitcher:
         out = np.array([self._map.setdefault(int(r), int(r)) for r in raw], np.int64)
         near = d < self.cfg.offline_contact_m
         pairs = np.argwhere(np.triu(near, 1))
-        if self._frames:
-            self._step_ns = int(stamp_ns) - self._frames[-1].stamp
-        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, ~(d < self.cfg.offline_clean_m).any(1), pairs, d[pairs[:, 0], pairs[:, 1]], item))
+        clean = ~(d < self.cfg.offline_clean_m).any(1)
+        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, clean, pairs, d[pairs[:, 0], pairs[:, 1]], item))
         self._held += 1
         self._pushed += 1
         if self._pushed % self.EVERY == 0:  # nothing is urgent: the frames are held for seconds
