@@ -137,7 +137,9 @@ class Detections:
     time of its points: unsynchronised sensors see a frame's players up to ~180 ms apart, and a
     sprinter moves 0.9 m in that time); None: all at stamp_ns. intensity: (D,) float64 median
     intensity (reflectivity) of each detection's points, what its kit and skin return; None:
-    unknown (NaN for one detection). Arrays are converted to these dtypes and checked.
+    unknown (NaN for one detection). head_intensity: (D,) the same over the points near its top,
+    the head's skin and hair (which tell team-mates in one kit apart); None: unknown. Arrays are
+    converted to these dtypes and checked.
     """
 
     stamp_ns: int
@@ -147,6 +149,7 @@ class Detections:
     confidence: np.ndarray
     time_ns: np.ndarray | None = None
     intensity: np.ndarray | None = None
+    head_intensity: np.ndarray | None = None
 
     def __post_init__(self):
         conf = np.asarray(self.confidence)
@@ -166,10 +169,12 @@ class Detections:
         if t.shape != (d,):
             raise ValueError(f"Detections.time_ns: expected shape (D,) with D = len(confidence), got {t.shape}")
         object.__setattr__(self, "time_ns", t)
-        i = np.full(d, np.nan) if self.intensity is None else np.asarray(self.intensity, np.float64).reshape(-1)
-        if i.shape != (d,) or np.any(i < 0):
-            raise ValueError(f"Detections.intensity: expected (D,) values >= 0 or NaN with D = len(confidence), got {i.shape}")
-        object.__setattr__(self, "intensity", i)
+        for name in ("intensity", "head_intensity"):
+            v = getattr(self, name)
+            i = np.full(d, np.nan) if v is None else np.asarray(v, np.float64).reshape(-1)
+            if i.shape != (d,) or np.any(i < 0):
+                raise ValueError(f"Detections.{name}: expected (D,) values >= 0 or NaN with D = len(confidence), got {i.shape}")
+            object.__setattr__(self, name, i)
 
     @classmethod
     def empty(cls, stamp_ns: int) -> Detections:

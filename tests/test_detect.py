@@ -185,6 +185,23 @@ def test_two_players_half_a_metre_apart_split_by_head_peaks():
     assert len(find_players(pts, DetectorConfig(peak_split=False)).detections.n_points) == 1
 
 
+def test_a_detection_reports_its_kit_and_its_head():
+    # Two team-mates in one kit (intensity 190 below the head) with different skin (head 100 and
+    # 140): the whole cluster's median is the kit's, the head band's the skin's; a head of fewer
+    # than head_min_points points in the band is unknown.
+    a, b = person(0.0, 0.0), person(3.0, 0.0)
+    pts = np.concatenate([a, b])
+    head = pts[:, 2] >= 1.8 - 0.15
+    intensity = np.where(head, np.where(pts[:, 0] < 1.5, 100.0, 140.0), 190.0)
+    d = find_players(pts, DetectorConfig(), intensity=intensity).detections
+    order = np.argsort(d.position[:, 0])
+    assert np.allclose(d.intensity[order], 190.0) and np.allclose(d.head_intensity[order], [100.0, 140.0])
+    sparse = np.concatenate([a[a[:, 2] < 1.5], a[a[:, 2] >= 1.8 - 0.15][:4]])  # the torso and four head points
+    d = find_players(sparse, DetectorConfig(), intensity=np.full(len(sparse), 50.0)).detections
+    assert len(d) == 1 and np.isnan(d.head_intensity[0]) and d.intensity[0] == 50.0
+    assert np.isnan(find_players(pts, DetectorConfig()).detections.head_intensity).all()  # no intensity: unknown
+
+
 def test_two_players_linked_by_their_arms_split_at_the_gap_between_them():
     # Regression (corner seed 504, first frames): two players 0.8-0.95 m apart, arms up towards
     # each other at shoulder height, their cells linked into one cluster. Beside each head the

@@ -56,9 +56,9 @@ def test_kit_intensity_keeps_opponents_apart_in_contact():
     assert swapped[False] > 0, swapped  # the test can fail: without the kits, contact confuses them
 
 
-def state(tid, xy, top=1.8, intensity=LIGHT, n=60):
+def state(tid, xy, top=1.8, intensity=LIGHT, n=60, head=float("nan")):
     return TrackState(tid, np.array([*xy, top]), np.zeros(2), np.array([0.5, 0.4, 1.8]), n, 0.95, CONFIRMED, 10, 10, 0.0,
-                      0, (), top, intensity)
+                      0, (), top, intensity, head)
 
 
 def test_a_kit_is_not_learned_in_contact():
@@ -103,6 +103,24 @@ def test_offline_pass_undoes_a_swap_in_contact():
     same = [[state(1, (-abs(k - 50) * 0.05, 0.2)), state(2, (abs(k - 50) * 0.05, -0.2))] for k in range(110)]
     maps, s = run_stitcher(same)
     assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
+
+
+def test_offline_pass_tells_team_mates_apart_by_their_heads():
+    # Two team-mates of one kit and one stature differ in the skin and hair of their heads (log
+    # intensity 0.5 apart); the online tracker traded them in contact. Their heads undo it;
+    # without them nothing tells them apart.
+    skin = (55.0, 90.0)
+    frames = []
+    for k in range(110):
+        x = abs(k - 50) * 0.05
+        ids = (1, 2) if k < 50 else (2, 1)
+        frames.append([state(ids[0], (-x, 0.2), 1.8, LIGHT, head=skin[0]), state(ids[1], (x, -0.2), 1.8, LIGHT, head=skin[1])])
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 1
+    assert all({m[t.track_id]: t.head_intensity for t in tracks} == {1: skin[0], 2: skin[1]}
+               for m, tracks in zip(maps, frames))
+    maps, s = run_stitcher([[state(t.track_id, t.position[:2]) for t in tracks] for tracks in frames])
+    assert s.swaps == 0
 
 
 def test_offline_pass_decides_a_swap_on_what_all_four_windows_show():

@@ -145,6 +145,11 @@ class DetectorConfig:
     thin_max_width_m: float = setting(0.15, 0.0, math.inf)
     # Confidence = (1 - exp(-points / confidence_points)) x height score x footprint score, in [0, 1].
     confidence_points: float = setting(6.0, 0.001, math.inf)
+    # 6. Looks: each detection's median intensity, over all its points (the kit) and over those
+    # within head_band_m of its top (the head: skin and hair, which differ between team-mates;
+    # unknown with fewer than head_min_points there, a median of two or three being mostly noise).
+    head_band_m: float = setting(0.15, 0.01, math.inf)
+    head_min_points: int = setting(5, 1, math.inf)
 
 
     def __post_init__(self):
@@ -268,6 +273,8 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
         confidence=conf[ok],
         time_ns=None if time_ns is None else mean_times(time_ns, label, n)[ok],
         intensity=None if intensity is None else median_by_label(intensity, label, n)[ok],
+        head_intensity=None if intensity is None else _head_median(points[:, 2], intensity, label, n, s.top, cfg.head_band_m,
+                                                                   cfg.head_min_points)[ok],
     )
     _lap(ms, "reject", t)
     return Players(det, renum[label], n)
@@ -281,6 +288,15 @@ def mean_times(time_ns: np.ndarray, label: np.ndarray, n: int) -> np.ndarray:
     t0 = int(time_ns.min())
     s = np.bincount(label, (time_ns - t0).astype(np.float64), n) / np.maximum(np.bincount(label, minlength=n), 1)
     return t0 + np.rint(s).astype(np.int64)
+
+
+def _head_median(z: np.ndarray, values: np.ndarray, label: np.ndarray, n: int, top: np.ndarray, band_m: float,
+                 min_points: int) -> np.ndarray:
+    """(n,) median of (M,) values over the points of each label (M,) within band_m of its top
+    (n,), heights z (M,); NaN for a label with fewer than min_points there."""
+    near = z >= top[label] - band_m
+    out = median_by_label(values[near], label[near], n)
+    return np.where(np.bincount(label[near], minlength=n) >= min_points, out, np.nan)
 
 
 def median_by_label(values: np.ndarray, label: np.ndarray, n: int) -> np.ndarray:

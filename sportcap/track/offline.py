@@ -7,10 +7,11 @@ on with the other player's kit intensity and stature. The pass holds the tracker
 
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
-   log intensities and tops, from frames where no other track was within `offline_clean_m` and
-   its detection held LOOK_POINTS points or more) is compared, on what all four windows show: when
-   the two fit each other's past better than their own by `offline_margin` (a chi-square with
-   `offline_intensity_sigma` and `offline_height_sigma_m` per median) and fit it within
+   log intensities, over all their points and over their heads', and of their tops, from frames
+   where no other track was within `offline_clean_m` and its detection held LOOK_POINTS points or
+   more) is compared, on what all four windows show: when the two fit each other's past better
+   than their own by `offline_margin` (a chi-square with `offline_intensity_sigma`,
+   `offline_head_sigma` and `offline_height_sigma_m` per median) and fit it within
    `offline_swap_fit`, their identities are exchanged from the spell's closest approach on (or
    from the first frame still held, for a spell longer than the lag). A spell is decided once
    its after-window is in, on frames that may already have been given out: the pass keeps
@@ -42,7 +43,7 @@ class _Frame:
     raw: np.ndarray    # (K,) the online tracker's ids
     out: np.ndarray    # (K,) the ids given out (changed by the pass while the frame is held)
     xy: np.ndarray     # (K, 2)
-    look: np.ndarray   # (K, 2) log median intensity and top of this frame's detection (NaN: none)
+    look: np.ndarray   # (K, 3) log median intensities (all, head) and top of its detection (NaN: none)
     clean: np.ndarray  # (K,) bool: no other track within offline_clean_m
     pairs: np.ndarray  # (C, 2) rows of tracks in contact, (C,) their distance
     dist: np.ndarray
@@ -71,8 +72,8 @@ class Stitcher:
     def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int]]]:
         raw = np.array([t.track_id for t in tracks], np.int64)
         xy = np.array([t.position[:2] for t in tracks], np.float64).reshape(-1, 2)
-        look = np.array([[np.log(max(t.intensity, 1e-3)) if np.isfinite(t.intensity) else np.nan, t.top]
-                         if t.n_points >= self.LOOK_POINTS else [np.nan, np.nan] for t in tracks], np.float64).reshape(-1, 2)
+        look = np.array([[_log(t.intensity), _log(t.head_intensity), t.top] if t.n_points >= self.LOOK_POINTS
+                         else [np.nan] * 3 for t in tracks], np.float64).reshape(-1, 3)
         d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
         np.fill_diagonal(d, np.inf)
         out = np.array([self._map.setdefault(int(r), int(r)) for r in raw], np.int64)
@@ -114,16 +115,16 @@ class Stitcher:
                 return
 
     def _looks(self, ident: int, lo_ns: int, hi_ns: int) -> np.ndarray:
-        """(2,) medians of log intensity and top of offline id `ident` over clean frames in
-        [lo_ns, hi_ns], NaN where fewer than 3 measurements."""
+        """(3,) medians of log intensities (all, head) and top of offline id `ident` over clean
+        frames in [lo_ns, hi_ns], NaN where fewer than 3 measurements."""
         rows = [f.look[(f.out == ident) & f.clean] for f in self._frames if lo_ns <= f.stamp <= hi_ns]
-        v = np.concatenate(rows) if rows else np.zeros((0, 2))
+        v = np.concatenate(rows) if rows else np.zeros((0, 3))
         ok = np.isfinite(v)
-        return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(2)])
+        return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(3)])
 
     def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
-        """Chi-square between two (2,) looks (0 for a part either lacks)."""
-        s = np.array([self.cfg.offline_intensity_sigma, self.cfg.offline_height_sigma_m])
+        """Chi-square between two (3,) looks (0 for a part either lacks)."""
+        s = np.array([self.cfg.offline_intensity_sigma, self.cfg.offline_head_sigma, self.cfg.offline_height_sigma_m])
         r = (a - b) / (np.sqrt(2.0) * s)
         return float(np.nansum(r * r))
 
@@ -217,6 +218,10 @@ class Stitcher:
         for f in list(self._frames)[max(start, len(self._frames) - self._held):]:
             f.out = np.array([rename.get(int(o), int(o)) for o in f.out], np.int64)
         self._map = {r: rename.get(o, o) for r, o in self._map.items()}
+
+
+def _log(intensity: float) -> float:
+    return float(np.log(max(intensity, 1e-3))) if np.isfinite(intensity) else float("nan")
 
 
 def _runs(hits: list[tuple[int, float]], gap: int) -> list[list[tuple[int, float]]]:

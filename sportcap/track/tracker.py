@@ -43,8 +43,9 @@ class TrackState:
     """One track in one frame: filtered (3,) position x, y, height; (2,) velocity vx, vy (m/s);
     smoothed (3,) size; the last matched detection's n_points and confidence; life-cycle state
     ("tentative" | "confirmed" | "lost"); frames since birth (birth frame = 1); frames matched;
-    seconds since the last matched detection (0 when matched this frame); that detection's top and
-    median intensity when matched this frame (NaN otherwise: what the offline pass compares).
+    seconds since the last matched detection (0 when matched this frame); that detection's top,
+    median intensity and head's median intensity when matched this frame (NaN otherwise: what the
+    offline pass compares).
     track_id is 1-based and never reused."""
 
     track_id: int
@@ -59,8 +60,9 @@ class TrackState:
     time_since_update_s: float
     detection: int = -1  # index of the detection matched this frame, -1 when coasting
     fragments: tuple[int, ...] = ()  # detections cut off this player this frame (see update)
-    top: float = float("nan")  # this frame's detection's top (m) and median intensity; NaN coasting
+    top: float = float("nan")  # this frame's detection's top (m), median intensities; NaN coasting
     intensity: float = float("nan")
+    head_intensity: float = float("nan")
 
     @property
     def clusters(self) -> tuple[int, ...]:
@@ -152,12 +154,13 @@ class TrackerConfig:
     report_lost_s: float = setting(0.7, 0.0, math.inf)
     # The offline pass (sportcap.track.offline; `sportcap process --offline`): the output held
     # offline_lag_s back; a spell of contact between two tracks exchanges their identities when
-    # their looks (median log intensity, sigma offline_intensity_sigma, and top, sigma
-    # offline_height_sigma_m, over offline_window_s each side, from frames where no other track is
-    # within offline_clean_m: at 1 m a basketball player was rarely clean) fit each
-    # other's better than their own by offline_margin (chi-square), compared on what all four windows
-    # show, and the exchange fits within offline_swap_fit (13.3: 99 % for four degrees of freedom;
-    # where neither fits, a third player was in it); a track that ended continues as
+    # their looks (median log intensity, sigma offline_intensity_sigma; that of the head, sigma
+    # offline_head_sigma; top, sigma offline_height_sigma_m; over offline_window_s each side, from
+    # frames where no other track is within offline_clean_m: at 1 m a basketball player was rarely
+    # clean) fit each other's better than their own by offline_margin (chi-square), compared on
+    # what all four windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six
+    # degrees of freedom, three looks of two tracks; where neither
+    # fits, a third player was in it); a track that ended continues as
     # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
     # gap, that looks like it. Decisions see offline_history_s of frames, those given out too (a
     # spell longer than the lag is decided on the looks from before it).
@@ -168,8 +171,9 @@ class TrackerConfig:
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
     offline_clean_m: float = setting(0.7, 0.0, math.inf)
     offline_margin: float = setting(5.0, 0.0, math.inf)
-    offline_swap_fit: float = setting(13.3, 0.0, math.inf)
+    offline_swap_fit: float = setting(16.8, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
+    offline_head_sigma: float = setting(0.15, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
     offline_link_max_s: float = setting(8.0, 0.0, math.inf)
     offline_link_speed_mps: float = setting(7.0, 0.0, math.inf)
@@ -208,7 +212,7 @@ class _Track:
     detection: int = -1  # this frame's matched detection
     fragments: tuple[int, ...] = ()  # this frame's detections beside it that are pieces of it
     intensity: kalman.Appearance = field(default_factory=kalman.Appearance)  # log median intensity
-    seen: tuple[float, float] = (float("nan"), float("nan"))  # this frame's detection's top, intensity
+    seen: tuple[float, float, float] = (float("nan"),) * 3  # this frame's detection's top, intensities
 
 
 class Tracker:
@@ -309,7 +313,7 @@ class Tracker:
                      det.size[j].copy(), int(det.n_points[j]), float(det.confidence[j]), t,
                      det.position[j, :2].copy(), kf.x.copy(), kf.P.copy(),
                      state=CONFIRMED if cfg.min_hits <= 1 else TENTATIVE, detection=j,
-                     seen=(float(det.position[j, 2]), float(det.intensity[j])))
+                     seen=_seen(det, j))
         self._next_id += 1
         return trk
 
@@ -460,9 +464,14 @@ def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig
     trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = t, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
     trk.missed = []
     trk.detection = j
-    trk.seen = (float(det.position[j, 2]), float(det.intensity[j]))
+    trk.seen = _seen(det, j)
     if trk.state == LOST or trk.hits >= cfg.min_hits:
         trk.state = CONFIRMED
+
+
+def _seen(det: Detections, j: int) -> tuple[float, float, float]:
+    """Detection j's top, median intensity and head's median intensity."""
+    return float(det.position[j, 2]), float(det.intensity[j]), float(det.head_intensity[j])
 
 
 def _reupdate(trk: _Track, z: np.ndarray, t_ns: int, r2: float, cfg: TrackerConfig) -> None:
@@ -506,4 +515,4 @@ def _state(trk: _Track, stamp_ns: int) -> TrackState:
     since = 0.0 if trk.detection >= 0 else (stamp_ns - trk.obs_stamp) * 1e-9
     return TrackState(trk.track_id, np.array([x[0], x[1], trk.hkf.x[0, 0]]), x[2:4].copy(), trk.size.copy(),
                       trk.n_points, trk.confidence, trk.state, trk.age, trk.hits, since, trk.detection,
-                      trk.fragments, *(trk.seen if trk.detection >= 0 else (float("nan"), float("nan"))))
+                      trk.fragments, *(trk.seen if trk.detection >= 0 else (float("nan"),) * 3))
