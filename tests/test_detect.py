@@ -110,6 +110,47 @@ def test_new_static_object_is_adopted_and_sky_is_far():
     assert all(c == 0 for c in counts[17:]), counts  # ... and background after adopt_s (10 sweeps)
 
 
+def test_a_tracked_player_standing_still_is_not_adopted():
+    # A player walks in and stands still for three times adopt_s. Untracked, his cells take his
+    # range and he fades into the background; where the tracker expects him (within hold_m)
+    # they do not. Something put down away from him is adopted all the same.
+    def still(tracked):
+        bg = RangeBackground(adopt_s=1.0)
+        out = []
+        for k in range(45):
+            xy = (8.0, -3.0 + 0.3 * min(k, 10))
+            s = spin_scan(k * 100_000_000, walls=[(15, -5, 15, 5, 2.0)] if k >= 5 else [], people=[xy])
+            m = bg.apply(s.sensor, s.stamp_ns, s.sensor_points, s.ring, s.points,
+                         np.array([xy]) + 0.05 if tracked else None)
+            body = s.labels[:, 0] == 0
+            out.append((m[body].mean(), int(m[~body].sum())))
+        return out
+
+    held, faded = still(True), still(False)
+    assert all(share > 0.9 for share, _ in held[40:]), held[40:]
+    assert all(share == 0 for share, _ in faded[35:]), faded[35:]
+    assert held[8][1] > 50 and held[44][1] == 0  # the wall, put down at 0.5 s, is adopted all the same
+
+
+def test_a_player_standing_still_stays_tracked():
+    # The detector hands the tracker's predictions to the background: a player who walks in and
+    # stands still for four times adopt_s keeps his track; without the hold he fades out.
+    from sportcap.track import Tracker
+
+    def tracks_at_end(hold_m):
+        det = Detector(load_venue("football"), DetectorConfig(background_adopt_s=1.0, background_hold_m=hold_m))
+        tracker, out = Tracker(), []
+        for k in range(50):
+            t = k * 100_000_000
+            s = spin_scan(t, people=[(8.0, -3.0 + 0.3 * min(k, 10))])
+            predicted = tracker.predict(t)[1] if k else None
+            out = tracker.update(det.detect(Frame(k, t, (s,), t), predicted).detections)
+        return [(tr.track_id, tr.state) for tr in out]
+
+    assert tracks_at_end(0.6) == [(1, "confirmed")]
+    assert tracks_at_end(0.0) == []
+
+
 def test_player_against_the_sky_is_moving():
     bg = RangeBackground(sky_s=0.5)
     for k in range(8):  # beams near and above the horizon never return: an infinite background

@@ -9,8 +9,10 @@ grass behind him, and a moving player never becomes background), except that
 - a cell with no return for `sky_s` seconds gets an infinite background (sky, or ground beyond the
   sensor's range): a player later seen there is foreground;
 - a cell whose every return has been closer than its background for `adopt_s` seconds adopts the
-  closer range (something static was put there). A player who stands still that long fades into
-  the background, and comes back the moment he moves;
+  closer range (something static was put there), unless a return on it lies within `hold_m` of a
+  player the tracker follows (`apply`'s players): a tracked player who stands still stays
+  foreground, an untracked one who stands that long fades into the background and comes back
+  the moment he moves;
 - a cell that flickers is masked: one whose return, after showing its background, keeps coming
   back to the nearer surface it showed before (within FLICKER_SAME_M: a branch swaying in and out
   of a beam, a flag, the edge of a post or a table that the beam's footprint half covers).
@@ -52,6 +54,7 @@ Memory is a few arrays of the image size per sensor, whatever the length of the 
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,11 +190,13 @@ class RangeBackground:
         flicker_max: float = 2.5,
         motion_far_share: float = 0.01,
         motion_sweeps: int = 1,
+        hold_m: float = 0.6,
     ):
         self.margin_m, self.adopt_s, self.sky_s = margin_m, adopt_s, sky_s
         self.columns, self.bin_deg = columns, bin_deg
         self.flicker = (flicker_tau_s, flicker_max)
         self.motion_far_share, self.motion_sweeps = motion_far_share, motion_sweeps
+        self.hold_m = hold_m
         self._state: dict[str, _Image] = {}
         self._motion: dict[str, _Motion] = {}
 
@@ -231,9 +236,12 @@ class RangeBackground:
         for m in self._motion.values():
             m.run = 0
 
-    def apply(self, sensor: str, stamp_ns: int, sensor_points: np.ndarray, ring: np.ndarray) -> np.ndarray:
+    def apply(self, sensor: str, stamp_ns: int, sensor_points: np.ndarray, ring: np.ndarray,
+              points: np.ndarray | None = None, players: np.ndarray | None = None) -> np.ndarray:
         """Moving mask (N,) bool of one sweep's (N, 3) sensor-frame returns, then learn from the sweep.
 
+        points: the same returns (N, 3) in the venue frame and players: (K, 2) where the tracker
+        expects players there; the cells of moving returns within hold_m of one are not adopted.
         Returns at range 0 or NaN (how drivers mark missing ones) are neither moving nor learned;
         a sensor judged moving gives no moving returns and teaches nothing."""
         none = np.zeros(len(sensor_points), bool)
@@ -261,7 +269,15 @@ class RangeBackground:
         moving = s.moving(cell, last, r, self.margin_m)
         k = np.flatnonzero(moving)  # a few per cent of the returns: the flicker mask looked up for those
         moving[k] = s.flicker[cell[k]] < self.flicker[1]
-        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker)
+        held = None
+        if players is not None and len(players) and self.hold_m > 0:
+            def held(cells: np.ndarray) -> np.ndarray:
+                # Asked only of the few cells about to adopt a range, not of every sweep's returns.
+                i = np.flatnonzero(np.isin(cell, cells))
+                xy = points[i if ok.all() else np.flatnonzero(ok)[i], :2]
+                d2 = ((xy[:, None, :] - players[None, :, :2]) ** 2).sum(-1).min(1)
+                return np.isin(cells, cell[i[d2 <= self.hold_m**2]])
+        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker, held)
         if ok.all():
             return moving
         none[ok] = moving
@@ -364,8 +380,10 @@ class _Layer:
         self.bg = add_rows(layout, self.bg, rows, far)
         self.near_since = add_rows(layout, self.near_since, rows, np.inf)
 
-    def learn(self, u: np.ndarray, f: np.ndarray, now: np.float32, margin: float, adopt_s: float) -> np.ndarray:
-        """Update cells u (K,) from their ranges f (K,) this sweep; returns which were near (K,)."""
+    def learn(self, u: np.ndarray, f: np.ndarray, now: np.float32, margin: float, adopt_s: float,
+              held: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+        """Update cells u (K,) from their ranges f (K,) this sweep; returns which were near (K,).
+        held: (A,) cells about to adopt -> (A,) bool, on a tracked player: their runs start over."""
         b = self.bg[u]
         near = f < b - margin
         seen = u[~near]
@@ -374,6 +392,10 @@ class _Layer:
         un = u[near]
         ns = np.minimum(self.near_since[un], now)  # a run starts now unless one is going on
         adopt = now - ns >= adopt_s
+        if held is not None and adopt.any():
+            a = np.flatnonzero(adopt)
+            a = a[held(un[a])]
+            ns[a], adopt[a] = now, False
         self.bg[un[adopt]] = f[near][adopt]
         self.near_since[un] = np.where(adopt, np.inf, ns)
         return near
@@ -434,8 +456,10 @@ class _Image:
         adopt_s: float,
         sky_s: float,
         flicker: tuple[float, float],
+        held: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
-        """Update from one sweep's (N,) cells and ranges (see the module docstring)."""
+        """Update from one sweep's (N,) cells and ranges (see the module docstring); held: which
+        of the cells about to adopt a range are on a tracked player (_Layer.learn)."""
         now = np.float32((stamp_ns - self.t0_ns) * 1e-9)
         far = np.full(self.layout.cells, -np.inf, np.float32)
         np.maximum.at(far, cell, r)  # farthest return of each cell in this sweep
@@ -449,8 +473,8 @@ class _Image:
         if self.first is not None:
             close = np.full(self.layout.cells, np.inf, np.float32)
             np.minimum.at(close, cell, r)  # the nearest return of each cell in this sweep
-            self.first.learn(u, close[u], now, margin, adopt_s)
-        near = self.last.learn(u, f, now, margin, adopt_s)
+            self.first.learn(u, close[u], now, margin, adopt_s, held)
+        near = self.last.learn(u, f, now, margin, adopt_s, held)
         un, fn = u[near], f[near]  # the flicker counts change only on cells with a near return
         same = np.abs(fn - self.near_r[un]) < FLICKER_SAME_M
         again = ~self.was_near[un] & same

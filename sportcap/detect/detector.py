@@ -55,9 +55,12 @@ class DetectorConfig:
     # 3. Background: per sensor, a range image of the farthest surface each beam keeps seeing,
     # learned from the log (no empty-scene capture). Moving = closer than it by margin_m. A cell with
     # no return for sky_s gets an infinite background (sky); one whose returns stay closer for
-    # adopt_s takes the closer range (a player standing still that long fades into it).
+    # adopt_s takes the closer range (something static was put there), but not while its return
+    # lies within hold_m of where the tracker expects a player: a player who stands still (in a
+    # free-kick wall, waiting for a throw-in) stays foreground as long as he is tracked.
     background_margin_m: float = setting(0.3, 0.0, math.inf)
     background_adopt_s: float = setting(20.0, 0.0, math.inf)
+    background_hold_m: float = setting(0.6, 0.0, math.inf)
     background_sky_s: float = setting(0.5, 0.0, math.inf)
     # Columns of a spinning sensor's range image: 0 = learn from its first sweep (and each ring's
     # azimuth offset); non-spinning scanners get a grid of background_bin_deg over elevation x azimuth.
@@ -325,7 +328,8 @@ class Detector:
         c = self.config
         self.background = RangeBackground(c.background_margin_m, c.background_adopt_s, c.background_sky_s,
                                           c.background_columns, c.background_bin_deg, c.background_flicker_tau_s,
-                                          c.background_flicker_max, c.motion_far_share, c.motion_sweeps)
+                                          c.background_flicker_max, c.motion_far_share, c.motion_sweeps,
+                                          c.background_hold_m)
         self._zone = np.asarray(venue.activity_zone, np.float64)
         self.ground = GroundGrid(self._zone, c.ground_cell_m, c.ground_raise_m)
         self._frames = 0
@@ -351,9 +355,10 @@ class Detector:
         """Per sensor, whether it was judged static (RangeBackground.judgements)."""
         return self.background.judgements()
 
-    def _background(self, scans) -> np.ndarray:
-        return np.concatenate([self.background.apply(s.sensor, s.stamp_ns, s.sensor_points, s.ring) for s in scans]) \
-            if scans else np.zeros(0, bool)
+    def _background(self, scans, players: np.ndarray | None = None) -> np.ndarray:
+        """Moving mask of a frame's returns; players: (K, 2) where the tracker expects them."""
+        return np.concatenate([self.background.apply(s.sensor, s.stamp_ns, s.sensor_points, s.ring, s.points, players)
+                               for s in scans]) if scans else np.zeros(0, bool)
 
     def _learn_ground(self, scans, moving: np.ndarray) -> None:
         """The ground grid lowered to the static returns in the zone of the sensors judged still."""
@@ -385,7 +390,7 @@ class Detector:
         t = _lap(ms, "crop", t)
         ground = crop & (rel[:, 2] <= c.ground_z_m)
         t = _lap(ms, "ground", t)
-        moving = self._background(scans)
+        moving = self._background(scans, predicted)
         if self._frames % self.GROUND_EVERY == 0:
             self._learn_ground(scans, moving)
         self._frames += 1
