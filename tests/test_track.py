@@ -10,7 +10,7 @@ from sportcap.pipeline import PipelineConfig
 from sportcap.records import Detections
 from sportcap.track import Tracker, TrackerConfig, kalman
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
-from sportcap.track.tracker import assign, gated_cost, height_cost
+from sportcap.track.tracker import assign, gated_cost, height_cost, keep_apart
 
 STEP_NS = 100_000_000  # 10 Hz
 
@@ -228,6 +228,47 @@ def test_crossing_players_keep_identities():
         assert ids == {1, 2}
         baseline_switches += score(truth, frames, BaselineTracker())["num_switches"]
     assert baseline_switches > 0  # no motion model: frame-to-frame matching swaps them
+
+
+def head_on(rng, frames=50, noise=0.05):
+    """A runner at 3 m/s meets a team-mate walking at 1 m/s head on, 0.1 m off his line, slows to
+    1 m/s within 0.5 m of him, and they squeeze past each other: bodies closer than 0.35 m are
+    pushed apart along the line between them, half each (as the simulator does)."""
+    a, b, va = np.array([3.0, 0.05]), np.array([-1.0, -0.05]), 3.0
+    truth = []
+    for _ in range(frames):
+        a, b = a - [0.1 * va, 0.0], b + [0.1, 0.0]
+        d = a - b
+        dist = np.linalg.norm(d)
+        va = 1.0 if dist < 0.5 else va
+        if dist < 0.35:
+            a, b = a + 0.5 * (0.35 - dist) * d / dist, b - 0.5 * (0.35 - dist) * d / dist
+        truth.append(np.stack([a, b]))
+    truth = np.array(truth)
+    return truth, [frame(k * STEP_NS, truth[k] + rng.normal(0, noise, (2, 2))) for k in range(frames)]
+
+
+def test_team_mates_meeting_head_on_keep_identities():
+    # Regression (basketball seed 552 at 18.5 s): the runner's constant-velocity prediction went
+    # through his team-mate, onto the team-mate's detection; same kit, same stature, nothing else
+    # told them apart. Predictions of two bodies are kept from passing through each other.
+    on = [score(*head_on(np.random.default_rng(seed)), Tracker())["num_switches"] for seed in range(20)]
+    off = [score(*head_on(np.random.default_rng(seed)), Tracker(TrackerConfig(body_sep_m=0)))["num_switches"]
+           for seed in range(20)]
+    assert sum(on) == 0, on
+    assert sum(off) > 0, off  # the test can fail: without it they trade tracks
+
+
+def test_keep_apart_pushes_crossing_predictions_apart_half_each():
+    ref = np.array([[0.0, 0.0], [0.5, 0.0], [5.0, 0.0]])
+    mean = np.array([[[0.3, 0.1]], [[0.4, 0.0]], [[5.0, 1.0]]])  # (3 tracks, 1 detection time, 2)
+    out = keep_apart(mean, ref, np.array([True, True, True]), 0.3)
+    # 0 and 1 come within 0.1 of each other along x (from 0.5 apart): each pushed 0.1 away
+    np.testing.assert_allclose(out[:, 0], [[0.2, 0.1], [0.5, 0.0], [5.0, 1.0]], atol=1e-12)
+    # tracks closer than body_sep_m now are only kept from coming closer
+    close = keep_apart(np.array([[[0.0, 0.0]], [[0.1, 0.0]]]), np.array([[0.0, 0.0], [0.2, 0.0]]), np.ones(2, bool), 0.3)
+    np.testing.assert_allclose(close[:, 0], [[-0.05, 0.0], [0.15, 0.0]], atol=1e-12)
+    assert (keep_apart(mean, ref, np.array([True, False, True]), 0.3) == mean).all()  # 1 not matched last frame
 
 
 def refind(oc_reupdate: bool, seed: int) -> tuple[float, set]:

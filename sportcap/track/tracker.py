@@ -109,6 +109,14 @@ class TrackerConfig:
     # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
     # 1/sqrt(n)), velocity unknown at birth.
     accel_sigma_mps2: float = setting(5.0, 0.001, math.inf)
+    # Two bodies do not pass through each other: two tracks matched in the previous frame, each
+    # with body_sep_min_points points or more (a sparser cluster's centre is too noisy to say
+    # which side of the other he is on), are predicted no closer along the line between them than
+    # body_sep_m (two torsos touch at about 0.3-0.35 m) or than they are, pushed apart half each
+    # (keep_apart); 0 turns it off. A runner who meets a team-mate head on and slows was otherwise
+    # predicted through him, onto the team-mate's detection, and the two traded tracks.
+    body_sep_m: float = setting(0.3, 0.0, math.inf)
+    body_sep_min_points: int = setting(40, 0, math.inf)
     meas_sigma_m: float = setting(0.12, 0.0001, math.inf)
     meas_ref_points: float = setting(5.0, 1.0, math.inf)
     init_velocity_sigma_mps: float = setting(5.0, 0.001, math.inf)
@@ -341,6 +349,36 @@ def gated_cost(mean: np.ndarray, cov: np.ndarray, gate_m: np.ndarray, z: np.ndar
     return np.where(ok, m2 + np.log(det), np.inf)
 
 
+def keep_apart(mean: np.ndarray, ref: np.ndarray, active: np.ndarray, sep_m: float) -> np.ndarray:
+    """(T, D, 2) predicted positions mean of T tracks (at D detections' times) with every pair of
+    `active` (T,) tracks kept from passing through each other.
+
+    ref: (T, 2) the tracks' last filtered positions. For a pair i, j with u the unit vector from
+    ref_j to ref_i, the predicted separation along u, (mean_i - mean_j) . u, is raised to at least
+    min(sep_m, |ref_i - ref_j|), half of the deficit moving each (a contact projection, as in
+    position-based dynamics, in one sweep).
+    """
+    i, j = np.triu_indices(len(ref), 1)
+    keep = active[i] & active[j]
+    i, j = i[keep], j[keep]
+    if not len(i):
+        return mean
+    d = ref[i] - ref[j]  # (P, 2)
+    dist = np.linalg.norm(d, axis=1)
+    ok = dist > 1e-6
+    i, j, d, dist = i[ok], j[ok], d[ok], dist[ok]
+    u = d / dist[:, None]
+    along = np.einsum("pdk,pk->pd", mean[i] - mean[j], u)  # (P, D)
+    deficit = np.maximum(np.minimum(sep_m, dist)[:, None] - along, 0.0)
+    if not deficit.any():
+        return mean
+    out = mean.copy()
+    push = 0.5 * deficit[..., None] * u[:, None, :]  # (P, D, 2)
+    np.add.at(out, i, push)
+    np.add.at(out, j, -push)
+    return out
+
+
 def height_cost(h: np.ndarray, h_var: np.ndarray, z: np.ndarray, r2: np.ndarray, chi2_cap: float) -> np.ndarray:
     """(T, D) negative log-likelihood of detected tops z (D,), variances r2 (D,), under track
     heights h (T, D) with variances h_var (T, D): min(dz^2 / S, chi2_cap) + ln S, S = h_var + r2.
@@ -393,6 +431,9 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
     mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
                                     dt, cfg.accel_sigma_mps2)
+    if cfg.body_sep_m > 0:
+        solid = np.array([not t.missed and t.n_points >= cfg.body_sep_min_points for t in tracks])
+        mean = keep_apart(mean, np.array([t.kf.x[:2, 0] for t in tracks]), solid, cfg.body_sep_m)
     # The hard gate widens with the time a track has coasted: a hidden player may have turned.
     coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
     gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
