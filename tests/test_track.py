@@ -418,8 +418,12 @@ def test_detections_validation():
         Detections(0, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.array([1.5]))
     with pytest.raises(ValueError, match="position"):
         Detections(0, np.full((1, 3), np.nan), np.zeros((1, 3)), np.zeros(1), np.zeros(1))
+    for name in ("intensity", "head_intensity"):
+        with pytest.raises(ValueError, match=f"Detections.{name}:"):
+            Detections(0, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.ones(1), **{name: np.array([-1.0])})
     d = Detections(3, [], [], [], [])
     assert len(d) == 0 and d.position.shape == (0, 3) and d.n_points.dtype == np.int64
+    assert np.isnan(Detections(0, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1), np.ones(1)).head_intensity).all()
 
 
 # --- Configuration --------------------------------------------------------------------------------

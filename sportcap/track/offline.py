@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.track.tracker import TrackerConfig, TrackState
+from sportcap.track.tracker import TrackerConfig, TrackState, log_intensity
 
 
 @dataclass(eq=False)
@@ -72,8 +72,10 @@ class Stitcher:
     def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int]]]:
         raw = np.array([t.track_id for t in tracks], np.int64)
         xy = np.array([t.position[:2] for t in tracks], np.float64).reshape(-1, 2)
-        look = np.array([[_log(t.intensity), _log(t.head_intensity), t.top] if t.n_points >= self.LOOK_POINTS
-                         else [np.nan] * 3 for t in tracks], np.float64).reshape(-1, 3)
+        look = np.column_stack([log_intensity(np.array([t.intensity for t in tracks], np.float64)),
+                                log_intensity(np.array([t.head_intensity for t in tracks], np.float64)),
+                                [t.top for t in tracks]]).reshape(-1, 3)
+        look[[t.n_points < self.LOOK_POINTS for t in tracks]] = np.nan
         d = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
         np.fill_diagonal(d, np.inf)
         out = np.array([self._map.setdefault(int(r), int(r)) for r in raw], np.int64)
@@ -218,10 +220,6 @@ class Stitcher:
         for f in list(self._frames)[max(start, len(self._frames) - self._held):]:
             f.out = np.array([rename.get(int(o), int(o)) for o in f.out], np.int64)
         self._map = {r: rename.get(o, o) for r, o in self._map.items()}
-
-
-def _log(intensity: float) -> float:
-    return float(np.log(max(intensity, 1e-3))) if np.isfinite(intensity) else float("nan")
 
 
 def _runs(hits: list[tuple[int, float]], gap: int) -> list[list[tuple[int, float]]]:

@@ -109,6 +109,9 @@ class TrackerConfig:
     # centre noise meas_sigma_m at meas_ref_points points or more (larger for sparser clusters, as
     # 1/sqrt(n)), velocity unknown at birth.
     accel_sigma_mps2: float = setting(5.0, 0.001, math.inf)
+    meas_sigma_m: float = setting(0.12, 0.0001, math.inf)
+    meas_ref_points: float = setting(5.0, 1.0, math.inf)
+    init_velocity_sigma_mps: float = setting(5.0, 0.001, math.inf)
     # Two bodies do not pass through each other: two tracks matched in the previous frame, each
     # with body_sep_min_points points or more (a sparser cluster's centre is too noisy to say
     # which side of the other he is on), are predicted no closer along the line between them than
@@ -117,9 +120,6 @@ class TrackerConfig:
     # predicted through him, onto the team-mate's detection, and the two traded tracks.
     body_sep_m: float = setting(0.3, 0.0, math.inf)
     body_sep_min_points: int = setting(40, 0, math.inf)
-    meas_sigma_m: float = setting(0.12, 0.0001, math.inf)
-    meas_ref_points: float = setting(5.0, 1.0, math.inf)
-    init_velocity_sigma_mps: float = setting(5.0, 0.001, math.inf)
     # Height (top of the cluster, a player's stature): measurement noise at meas_ref_points points
     # or more (larger for sparser clusters, whose head may fall between scan lines) and a slow
     # random-walk rate (m per sqrt(s)). Its negative log-likelihood is added to the association
@@ -167,11 +167,11 @@ class TrackerConfig:
     # frames where no other track is within offline_clean_m: at 1 m a basketball player was rarely
     # clean) fit each other's better than their own by offline_margin (chi-square), compared on
     # what all four windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six
-    # degrees of freedom, three looks of two tracks; where neither
-    # fits, a third player was in it); a track that ended continues as
-    # one started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
-    # gap, that looks like it. Decisions see offline_history_s of frames, those given out too (a
-    # spell longer than the lag is decided on the looks from before it).
+    # degrees of freedom, three looks of two tracks; where neither fits, a third player was in
+    # it); a track that ended continues as one started at most offline_link_max_s later, within a
+    # metre plus offline_link_speed_mps x the gap, that looks like it. Decisions see
+    # offline_history_s of frames, those given out too (a spell longer than the lag is decided on
+    # the looks from before it).
     offline: bool = False
     offline_lag_s: float = setting(12.0, 0.001, math.inf)
     offline_history_s: float = setting(30.0, 0.0, math.inf)
@@ -274,7 +274,7 @@ class Tracker:
         mine = np.array([j for _, j in matched], np.int64)
         where = np.concatenate([det.position[mine, :2], np.array([t.kf.x[:2, 0] for t in unmatched]).reshape(-1, 2)])
         crowded = (np.linalg.norm(where[:len(mine), None] - where[None], axis=-1) < cfg.appearance_min_sep_m).sum(1) > 1
-        seen = _log_intensity(det.intensity[mine])
+        seen = log_intensity(det.intensity[mine])
         for (trk, _), x, c in zip(matched, seen.tolist(), crowded.tolist()):
             if not c:
                 trk.intensity.update(x, cfg.intensity_smoothing)
@@ -446,7 +446,7 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
                       det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap) \
         + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :] \
         + kalman.appearance_cost(np.array([t.intensity.mean for t in tracks]), np.array([t.intensity.var for t in tracks]),
-                                 _log_intensity(det.intensity[idx]), cfg.intensity_sigma, cfg.intensity_chi2_cap)
+                                 log_intensity(det.intensity[idx]), cfg.intensity_sigma, cfg.intensity_chi2_cap)
 
 
 def _seen_twice(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray, cfg: TrackerConfig
@@ -474,7 +474,7 @@ def _nearest_beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_
     return np.where(d.min(1) < min_sep_m, d.argmin(1), -1)
 
 
-def _log_intensity(intensity: np.ndarray) -> np.ndarray:
+def log_intensity(intensity: np.ndarray) -> np.ndarray:
     """(D,) log of detections' median intensities (D,): the cue compares ratios, whatever the
     sensor's scale; NaN stays NaN (unknown), 0 (a sensor without intensity) becomes ln 1e-3."""
     return np.log(np.maximum(intensity, 1e-3))
