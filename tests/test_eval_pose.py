@@ -361,3 +361,24 @@ def test_body_cue_spread_bone_lengths_and_windows():
     assert np.isclose(tool.bone_lengths(joints)["femur"][0, 0], 0.42)
     v = np.array([[1.0, 2.0, 3.0, 10.0, np.nan, 30.0, 7.0]])
     assert np.allclose(tool.window_medians(v, 3), [[2.0, 20.0]])  # the 7th frame is in no whole window
+
+
+def test_contact_cues_heading_spells_and_decisions():
+    """tools/contact_cues.py: the hips' facing direction, the spells of contact between players, and
+    a spell decided right by a cue that stays with each player and wrong by one they trade."""
+    from conftest import load_tool
+
+    tool = load_tool("contact_cues")
+    joints = np.zeros((1, 1, 24, 3))
+    joints[..., 1, :2], joints[..., 2, :2] = (0.0, 0.1), (0.0, -0.1)  # left hip at +y: facing +x
+    assert np.isclose(tool.heading(joints)[0, 0], 0.0)
+    xy = np.zeros((2, 10, 2))
+    xy[1, :, 0] = [2, 2, 0.5, 0.4, 0.5, 2, 2, 0.3, 2, 2]
+    assert tool.spells(xy, 0.6) == [(0, 1, 2, 4), (0, 1, 7, 7)]
+    kept = np.zeros((2, 10, 1))
+    kept[1] = 1.0  # each player keeps his value through the spell at frames 4-5
+    assert tool.decide(kept, 0, 1, 4, 5, 2) < 0
+    traded = kept.copy()
+    traded[:, 6:] = traded[::-1, 6:]
+    assert tool.decide(traded, 0, 1, 4, 5, 2) > 0
+    assert tool.decide(kept, 0, 1, 1, 5, 2) is None  # the window before is cut by the log's start
