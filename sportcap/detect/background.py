@@ -270,7 +270,7 @@ class RangeBackground:
         k = np.flatnonzero(moving)  # a few per cent of the returns: the flicker mask looked up for those
         moving[k] = s.flicker[cell[k]] < self.flicker[1]
         held = None
-        if players is not None and len(players) and self.hold_m > 0:
+        if players is not None and points is not None and len(players) and self.hold_m > 0:
             def held(cells: np.ndarray) -> np.ndarray:
                 # Asked only of the few cells about to adopt a range, not of every sweep's returns.
                 i = np.flatnonzero(np.isin(cell, cells))
