@@ -449,6 +449,8 @@ def test_bad_config_keys_fail_naming_the_key():
         ({"peak_split": 1}, "x.yaml: detector.peak_split: expected true or false"),
         ({"cell_m": -1.0}, "x.yaml: detector.cell_m: expected a number in [0.01, 1]"),
         ({"z_min_m": 3.0}, "x.yaml: detector: z_max_m: must be above z_min_m"),
+        ({"background_hold_m": -0.5}, "x.yaml: detector.background_hold_m: expected a number in [0, "),
+        ({"head_min_points": 0}, "x.yaml: detector.head_min_points: expected an integer in [1, "),
     ]
     for d, msg in cases:
         with pytest.raises(ConfigError) as e:
