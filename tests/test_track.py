@@ -10,7 +10,7 @@ from sportcap.pipeline import PipelineConfig
 from sportcap.records import Detections
 from sportcap.track import Tracker, TrackerConfig, kalman
 from sportcap.track.baseline import BaselineTracker, dbscan_detections
-from sportcap.track.tracker import assign, gated_cost, height_cost, keep_apart
+from sportcap.track.tracker import assign, decayed_time, gated_cost, height_cost, keep_apart
 
 STEP_NS = 100_000_000  # 10 Hz
 
@@ -269,6 +269,31 @@ def test_keep_apart_pushes_crossing_predictions_apart_half_each():
     close = keep_apart(np.array([[[0.0, 0.0]], [[0.1, 0.0]]]), np.array([[0.0, 0.0], [0.2, 0.0]]), np.ones(2, bool), 0.3)
     np.testing.assert_allclose(close[:, 0], [[-0.05, 0.0], [0.15, 0.0]], atol=1e-12)
     assert (keep_apart(mean, ref, np.array([True, False, True]), 0.3) == mean).all()  # 1 not matched last frame
+
+
+def test_a_player_hidden_beside_another_keeps_his_track():
+    # Regression (basketball seed 553 at 21.8-24.1 s): a crouching defender is one cluster with
+    # the taller player he guards for 2.2 s, longer than max_lost_s, and comes out of it 0.7 m
+    # away. Last seen beside a tracked player, his track is kept (hidden_max_lost_s), and its
+    # velocity decays while lost, so it is predicted near where he went under, not metres on.
+    def run_once(cfg):
+        rng, tracker, out = np.random.default_rng(0), Tracker(cfg), []
+        for k in range(80):
+            t = k * 0.1
+            guard = np.array([0.2 * t, 0.0])
+            hidden = 20 <= k < 44  # 2.4 s inside his man's cluster
+            # he runs up at 3 m/s more than his man and stops dead beside him: at constant
+            # velocity his track would be looked for 7 m on by the time he comes out
+            defender = guard + [-0.3 * (20 - k), -0.6] if k < 20 else guard + [0.0, -0.9]
+            xy = np.array([guard]) if hidden else np.array([guard, defender])
+            out.append({s.track_id for s in tracker.update(frame(k * STEP_NS, xy + rng.normal(0, 0.03, xy.shape)))})
+        return out
+
+    kept = run_once(TrackerConfig())
+    assert kept[10] == {1, 2} and kept[-1] == {1, 2}, kept[-1]
+    assert run_once(TrackerConfig(hidden_max_lost_s=0))[-1] == {1, 3}  # deleted after max_lost_s, a new track
+    assert run_once(TrackerConfig(lost_velocity_tau_s=0))[-1] == {1, 3}  # kept, but looked for 7 m on
+    assert decayed_time(np.array([0.05, -2.0, 100.0]), 1.0) == pytest.approx([0.04877, -0.86466, 1.0], abs=1e-5)
 
 
 def refind(oc_reupdate: bool, seed: int) -> tuple[float, set]:

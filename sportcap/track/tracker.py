@@ -5,7 +5,9 @@ gated by the Mahalanobis distance (chi-square) and a hard distance gate and cost
 negative log-likelihood, Hungarian assignment in two passes (confirmed and lost tracks together,
 then tentative ones; low-confidence detections, as in ByteTrack, only extend tracks matched in the
 previous frame), a tentative / confirmed / lost life cycle that keeps identities through
-occlusions of up to `max_lost_s`, and OC-SORT's re-update of a track found again after a gap.
+occlusions of up to `max_lost_s` (`hidden_max_lost_s` for a track last seen beside a tracked
+player, in whose cluster he is likely hidden), and OC-SORT's re-update of a track found again
+after a gap.
 
 Time: each detection is costed and filtered at its own observation time (`Detections.time_ns`,
 the mean time of its points: unsynchronised sensors see one frame's players up to ~180 ms apart),
@@ -103,6 +105,16 @@ class TrackerConfig:
     min_hits: int = setting(3, 1, 1000)
     confirm_window: int = setting(4, 1, 1000)
     max_lost_s: float = setting(2.0, 0.0, math.inf)
+    # A lost track last seen within hidden_m of a detection matched this frame is kept up to
+    # hidden_max_lost_s: a player crouched beside the taller one he guards is one cluster with him
+    # for seconds, and is found again when they part. While lost, a track's predicted velocity
+    # decays with time constant lost_velocity_tau_s (a hidden player does not run on in a straight
+    # line for seconds; at constant velocity the defender's track was predicted 5 m off): each
+    # detection is costed against the nearer of that and the constant-velocity guess (a runner
+    # behind an occluder runs on). 0: constant velocity only.
+    hidden_max_lost_s: float = setting(4.0, 0.0, math.inf)
+    hidden_m: float = setting(1.0, 0.0, math.inf)
+    lost_velocity_tau_s: float = setting(1.0, 0.0, math.inf)
     lost_low_s: float = setting(1.0, 0.0, math.inf)
     # Motion and measurement model: white acceleration (players accelerate at 4-6 m/s^2; at 4 the
     # filter lags behind hard accelerations enough to lose some), cluster
@@ -286,7 +298,8 @@ class Tracker:
             trk.missed.append(det.stamp_ns)
             trk.detection = -1
             trk.state = LOST if trk.state == CONFIRMED else trk.state
-        self._tracks = [t for t in self._tracks if _alive(t, det.stamp_ns, cfg)]
+        hidden = _hidden(self._tracks, det.position[mine, :2], det.stamp_ns, cfg)
+        self._tracks = [t for t, h in zip(self._tracks, hidden) if h or _alive(t, det.stamp_ns, cfg)]
         self._tracks += [self._birth(det, j, r2[j]) for j in high]
         return [_state(t, det.stamp_ns) for t in self._tracks if _reported(t, det.stamp_ns, cfg)]
 
@@ -347,6 +360,12 @@ def gated_cost(mean: np.ndarray, cov: np.ndarray, gate_m: np.ndarray, z: np.ndar
     m2 = (c * dx * dx - 2 * b * dx * dy + a * dy * dy) / det
     ok = (m2 <= chi2_gate) & (dx * dx + dy * dy <= gate_m[:, None] ** 2)
     return np.where(ok, m2 + np.log(det), np.inf)
+
+
+def decayed_time(dt: np.ndarray, tau: float) -> np.ndarray:
+    """(...) seconds a velocity decaying with time constant tau carries a position over (...) dt
+    (either sign): tau (1 - exp(-|dt| / tau)) sign(dt), dt itself for small |dt|, at most tau."""
+    return tau * -np.expm1(-np.abs(dt) / tau) * np.sign(dt)
 
 
 def keep_apart(mean: np.ndarray, ref: np.ndarray, active: np.ndarray, sep_m: float) -> np.ndarray:
@@ -429,19 +448,27 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     (gated_cost) plus height (height_cost) plus the detection's confidence (confidence_cost); inf
     for a lost track and a detection below high_thresh."""
     dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
-    mean, cov = kalman.predicted_xy(np.array([t.kf.x[:, 0] for t in tracks]), np.array([t.kf.P for t in tracks]),
-                                    dt, cfg.accel_sigma_mps2)
+    x = np.array([t.kf.x[:, 0] for t in tracks])
+    mean, cov = kalman.predicted_xy(x, np.array([t.kf.P for t in tracks]), dt, cfg.accel_sigma_mps2)
     if cfg.body_sep_m > 0:
         solid = np.array([not t.missed and t.n_points >= cfg.body_sep_min_points for t in tracks])
         mean = keep_apart(mean, np.array([t.kf.x[:2, 0] for t in tracks]), solid, cfg.body_sep_m)
     # The hard gate widens with the time a track has coasted: a hidden player may have turned.
     coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
     gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
+    z = det.position[idx, :2]
+    ground = gated_cost(mean, cov, gate, z, r2[idx], cfg.chi2_gate)
+    lost = np.array([bool(t.missed) for t in tracks])
+    if cfg.lost_velocity_tau_s > 0 and lost.any():
+        # A lost track is two guesses: he ran on (behind an occluder) or he slowed (hidden in
+        # another's cluster, his velocity decaying); each detection is costed by the nearer.
+        slowed = x[lost, None, :2] + x[lost, None, 2:] * decayed_time(dt[lost], cfg.lost_velocity_tau_s)[..., None]
+        ground[lost] = np.minimum(ground[lost], gated_cost(slowed, cov[lost], gate[lost], z, r2[idx], cfg.chi2_gate))
     h = np.array([[t.hkf.x[0, 0], t.hkf.P[0, 0]] for t in tracks])
     # Only tracks matched in the previous frame take low-confidence detections.
     low_ok = np.array([t.state != LOST or 0 < c <= cfg.lost_low_s for t, c in zip(tracks, coast)])[:, None] \
         | (det.confidence[idx] >= cfg.high_thresh)[None, :]
-    return np.where(low_ok, 0.0, np.inf) + gated_cost(mean, cov, gate, det.position[idx, :2], r2[idx], cfg.chi2_gate) \
+    return np.where(low_ok, 0.0, np.inf) + ground \
         + height_cost(np.broadcast_to(h[:, :1], dt.shape), h[:, 1:] + cfg.height_rate_sigma**2 * np.abs(dt),
                       det.position[idx, 2], _height_var(det.n_points[idx], cfg), cfg.height_chi2_cap) \
         + confidence_cost(det.confidence[idx], cfg.confidence_weight)[None, :] \
@@ -531,6 +558,19 @@ def _reupdate(trk: _Track, z: np.ndarray, t_ns: int, r2: float, cfg: TrackerConf
         if t != t_ns:
             kalman.update_ground(trk.kf, trk.obs_xy + (z - trk.obs_xy) * ((t - trk.obs_stamp) / span), r2)
         t_prev = t
+
+
+def _hidden(tracks: list[_Track], seen_xy: np.ndarray, stamp_ns: int, cfg: TrackerConfig) -> np.ndarray:
+    """(T,) bool: lost tracks gone at most hidden_max_lost_s and last seen within hidden_m of one
+    of the (M, 2) detections matched this frame. (From where it was predicted to be, on the dev
+    corners, more tracks lived on to take other players.)"""
+    out = np.zeros(len(tracks), bool)
+    if not len(seen_xy):
+        return out
+    for i, t in enumerate(tracks):
+        if t.state == LOST and (stamp_ns - t.obs_stamp) * 1e-9 <= cfg.hidden_max_lost_s:
+            out[i] = bool((np.linalg.norm(seen_xy - t.obs_xy, axis=1) < cfg.hidden_m).any())
+    return out
 
 
 def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:

@@ -12,3 +12,6 @@ detector:
   predicted_refine: 0
 tracker:
   high_thresh: 0.3
+  # A lost track here is mostly a far player unseen for a few frames, not one hidden in contact:
+  # he runs on as he was (decaying his velocity cost IDF1 0.965 -> 0.955 on the held-out rig).
+  lost_velocity_tau_s: 0
