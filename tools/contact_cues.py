@@ -66,8 +66,9 @@ def decide(values: np.ndarray, a: int, b: int, t0: int, t1: int, w: int) -> floa
         return None
     before = np.median(values[[a, b], t0 - w:t0], axis=1)
     after = np.median(values[[a, b], t1 + 1:t1 + 1 + w], axis=1)
-    d = lambda x, y: float(np.linalg.norm(x - y))  # noqa: E731
-    return d(before[0], after[0]) + d(before[1], after[1]) - d(before[0], after[1]) - d(before[1], after[0])
+    keep = np.linalg.norm(before - after, axis=-1).sum()
+    swap = np.linalg.norm(before - after[::-1], axis=-1).sum()
+    return float(keep - swap)
 
 
 def main(argv=None) -> int:

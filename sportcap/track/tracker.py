@@ -450,15 +450,15 @@ def _cost(tracks: list[_Track], det: Detections, r2: np.ndarray, idx: np.ndarray
     dt = (det.time_ns[idx][None, :] - np.array([[t.t_ns] for t in tracks])) * 1e-9  # (T, D)
     x = np.array([t.kf.x[:, 0] for t in tracks])
     mean, cov = kalman.predicted_xy(x, np.array([t.kf.P for t in tracks]), dt, cfg.accel_sigma_mps2)
+    lost = np.array([bool(t.missed) for t in tracks])
     if cfg.body_sep_m > 0:
-        solid = np.array([not t.missed and t.n_points >= cfg.body_sep_min_points for t in tracks])
-        mean = keep_apart(mean, np.array([t.kf.x[:2, 0] for t in tracks]), solid, cfg.body_sep_m)
+        solid = ~lost & (np.array([t.n_points for t in tracks]) >= cfg.body_sep_min_points)
+        mean = keep_apart(mean, x[:, :2], solid, cfg.body_sep_m)
     # The hard gate widens with the time a track has coasted: a hidden player may have turned.
     coast = np.array([(t.missed[-1] - t.obs_stamp) * 1e-9 if t.missed else 0.0 for t in tracks])
     gate = np.minimum(cfg.gate_m + cfg.lost_gate_growth_mps * coast, cfg.lost_gate_max_m)
     z = det.position[idx, :2]
     ground = gated_cost(mean, cov, gate, z, r2[idx], cfg.chi2_gate)
-    lost = np.array([bool(t.missed) for t in tracks])
     if cfg.lost_velocity_tau_s > 0 and lost.any():
         # A lost track is two guesses: he ran on (behind an occluder) or he slowed (hidden in
         # another's cluster, his velocity decaying); each detection is costed by the nearer.
@@ -562,8 +562,7 @@ def _reupdate(trk: _Track, z: np.ndarray, t_ns: int, r2: float, cfg: TrackerConf
 
 def _hidden(tracks: list[_Track], seen_xy: np.ndarray, stamp_ns: int, cfg: TrackerConfig) -> np.ndarray:
     """(T,) bool: lost tracks gone at most hidden_max_lost_s and last seen within hidden_m of one
-    of the (M, 2) detections matched this frame. (From where it was predicted to be, on the dev
-    corners, more tracks lived on to take other players.)"""
+    of the (M, 2) detections matched this frame."""
     out = np.zeros(len(tracks), bool)
     if not len(seen_xy):
         return out
