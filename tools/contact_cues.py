@@ -4,8 +4,9 @@ For every spell in which two players' pelvises are closer than --contact-m (and 
 frame), each cue is measured over --window-s before the spell starts and after it ends, from the
 simulator's ground truth (gt.npz: exact joints). A cue decides the spell right when keeping the
 identities fits it better than exchanging them (the sum of the two before-after differences is
-smaller), wrong when exchanging fits better by more than its noise-free margin of zero, and the
-printed share is of all spells. Truth is the best any estimate of these cues can do: Sparkle's
+smaller), wrong when exchanging fits better, undecided when both fit alike (within TIE: for a
+one-number cue the two sums are often equal, whose difference is then rounding), and the printed
+shares are of all spells. Truth is the best any estimate of these cues can do: Sparkle's
 bodies are noisier (tools/body_cue_spread.py for the bone lengths).
 
     python tools/contact_cues.py out/bench/basketball-10p-60s-seed50{0,1,2}/gt.npz
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 PELVIS, L_HIP, R_HIP, L_ANKLE, R_ANKLE, HEAD = 0, 1, 2, 7, 8, 15
+TIE = 1e-9  # keep - swap costs closer to 0 than this decide nothing
 
 
 def heading(joints: np.ndarray) -> np.ndarray:
@@ -93,10 +95,11 @@ def main(argv=None) -> int:
                 tally.setdefault(name, []).append(c)
     print(f"{n} spells of contact (pelvises within {a.contact_m:g} m) in {len(a.gt)} sessions, "
           f"windows of {a.window_s:g} s each side")
-    print(f"{'cue':12s} {'right':>7s} {'wrong':>7s}   (share of spells whose keep-swap cost is below / above 0)")
+    print(f"{'cue':12s} {'right':>7s} {'wrong':>7s}   (share of spells whose keep-swap cost is below / above 0;"
+          " the rest are ties)")
     for name, c in tally.items():
         c = np.asarray(c)
-        print(f"{name:12s} {np.mean(c < 0):7.3f} {np.mean(c > 0):7.3f}")
+        print(f"{name:12s} {np.mean(c < -TIE):7.3f} {np.mean(c > TIE):7.3f}")
     return 0
 
 
