@@ -382,3 +382,4 @@ def test_contact_cues_heading_spells_and_decisions():
     traded[:, 6:] = traded[::-1, 6:]
     assert tool.decide(traded, 0, 1, 4, 5, 2) > 0
     assert tool.decide(kept, 0, 1, 1, 5, 2) is None  # the window before is cut by the log's start
+    assert abs(tool.decide(np.ones((2, 10, 1)), 0, 1, 4, 5, 2)) < tool.TIE  # alike: a tie, neither way
