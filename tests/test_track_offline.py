@@ -159,6 +159,43 @@ def test_offline_pass_decides_a_contact_longer_than_its_lag():
     assert wrong == list(range(100, 100 + len(wrong))) and len(wrong) < 10  # those given out by then
 
 
+def test_offline_pass_lets_a_team_mates_kit_drift():
+    # Regression (corner seed 551, 24.5-25.6 s): two team-mates, 1.77 and 1.60 m tall, kept
+    # their tracks through a contact, but one's kit median moved from 4.97 to 4.60 (log) between
+    # the windows, the other's from 4.79 to 4.95. At a kit sigma of 0.08 that outweighed both
+    # statures and heads and exchanged them; a 0.37 step is a same-player drift at the tail that
+    # tools/look_drift.py measures (99th percentile 0.25).
+    looks = {1: ((4.79, 4.68, 1.77), (4.95, 4.77, 1.75)), 2: ((4.97, 4.51, 1.60), (4.60, 4.56, 1.65))}
+    frames = []
+    for k in range(110):
+        x = abs(k - 50) * 0.05
+        row = []
+        for tid, y in ((1, 0.2), (2, -0.2)):
+            kit, head, top = looks[tid][k >= 50]
+            row.append(state(tid, (x if tid == 2 else -x, y), top, float(np.exp(kit)), head=float(np.exp(head))))
+        frames.append(row)
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
+    maps, s = run_stitcher(frames, TrackerConfig(offline=True, offline_intensity_sigma=0.08))
+    assert s.swaps == 1  # the test can fail: at the old sigma the drift exchanges them
+
+
+def test_look_drift_steps_between_windows():
+    # tools/look_drift.py: one player's looks over three 3 s windows at 10 Hz; the kit median
+    # steps 0.1 then 0.3, the head is seen twice in the middle window (no median there), the top
+    # is constant.
+    from conftest import load_tool
+
+    tool = load_tool("look_drift")
+    kit = np.repeat([0.0, 0.1, 0.4], 30)
+    head = np.where(np.arange(90) // 30 == 1, np.nan, 1.0)
+    head[[40, 41]] = 5.0
+    samples = [(100.0 + 0.1 * k, np.array([kit[k], head[k], 1.8])) for k in range(90)]
+    steps = tool.window_steps(samples, 3.0)
+    assert steps.shape == (2, 3)
+    assert np.allclose(steps[:, 0], [0.1, 0.3]) and np.isnan(steps[:, 1]).all() and np.allclose(steps[:, 2], 0.0)
+
+
 def test_offline_pass_makes_no_exchange_that_fits_badly():
     # A light and a dark player meet; out of it come a dark track 0.6 m taller than the light one
     # and a light one of a paler kit: the exchange fits far better than keeping, but still badly

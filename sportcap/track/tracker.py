@@ -180,7 +180,11 @@ class TrackerConfig:
     # clean) fit each other's better than their own by offline_margin (chi-square), compared on
     # what all four windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six
     # degrees of freedom, three looks of two tracks; where neither fits, a third player was in
-    # it); a track that ended continues as one started at most offline_link_max_s later, within a
+    # it); each sigma is the look's 99th-percentile step between one player's consecutive windows
+    # over sqrt(6), so that such a drift costs a track 3, less than offline_margin
+    # (tools/look_drift.py on the dev corners and basketball: steps of 0.25, 0.34 and 0.26; at
+    # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures); a track that ended
+    # continues as one started at most offline_link_max_s later, within a
     # metre plus offline_link_speed_mps x the gap, that looks like it. Decisions see
     # offline_history_s of frames, those given out too (a spell longer than the lag is decided on
     # the looks from before it).
@@ -192,7 +196,7 @@ class TrackerConfig:
     offline_clean_m: float = setting(0.7, 0.0, math.inf)
     offline_margin: float = setting(5.0, 0.0, math.inf)
     offline_swap_fit: float = setting(16.8, 0.0, math.inf)
-    offline_intensity_sigma: float = setting(0.08, 0.0001, math.inf)
+    offline_intensity_sigma: float = setting(0.10, 0.0001, math.inf)
     offline_head_sigma: float = setting(0.15, 0.0001, math.inf)
     offline_height_sigma_m: float = setting(0.1, 0.0001, math.inf)
     offline_link_max_s: float = setting(8.0, 0.0, math.inf)
