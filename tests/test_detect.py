@@ -424,6 +424,27 @@ def test_goal_post_and_crossbar_are_rejected():
     assert len(out.detections.n_points) == 0 and (out.point_cluster == -1).all()
 
 
+def test_a_sensor_without_intensity_leaves_the_looks_to_the_others():
+    # A mixed rig: sensor s1's driver reports no intensity (all zeros). Its points are unknown,
+    # not dark: the detection's kit and head medians are s0's. Before, most of the cluster's
+    # points were s1's zeros and its medians were 0.
+    import dataclasses
+
+    det = Detector(load_venue("football"), DetectorConfig(head_min_points=2))  # s0 sees a small head
+    for k in range(12):
+        t = k * 100_000_000
+        s1 = spin_scan(t, people=[(8.0, -3.0 + 0.3 * k)], name="s1")
+        s1 = dataclasses.replace(s1, intensity=np.zeros(len(s1.points), np.float32))
+        every = slice(None, None, 2)  # s0 sees half as many points: zeros are most of them
+        s0 = Scan("s0", t, s1.points[every], s1.sensor_points[every], s1.ring[every], s1.time_ns[every],
+                  np.full(len(s1.points[every]), 100.0, np.float32), s1.labels[every])
+        d = det.detect(Frame(k, t, (s0, s1), t)).detections
+    assert len(d) == 1 and d.intensity[0] == 100.0 and d.head_intensity[0] == 100.0
+    alone = dataclasses.replace(s1, stamp_ns=t + 100_000_000)
+    d = det.detect(Frame(12, t + 100_000_000, (alone,), t + 100_000_000)).detections
+    assert len(d) == 1 and np.isnan(d.intensity[0]) and np.isnan(d.head_intensity[0])  # nothing known
+
+
 def test_empty_frame():
     det = Detector(load_venue("football"))
     for scans in ((), (spin_scan(0),)):

@@ -151,6 +151,8 @@ class DetectorConfig:
     # 6. Looks: each detection's median intensity, over all its points (the kit) and over those
     # within head_band_m of its top (the head: skin and hair, which differ between team-mates;
     # unknown with fewer than head_min_points there, a median of two or three being mostly noise).
+    # A scan whose intensities are all 0 (a sensor or driver that reports none) counts as unknown,
+    # not dark: in a mixed rig its zeros were most of a cluster's points and made its medians 0.
     head_band_m: float = setting(0.15, 0.01, math.inf)
     head_min_points: int = setting(5, 1, math.inf)
 
@@ -248,7 +250,8 @@ def find_players(points: np.ndarray, cfg: DetectorConfig, sensor: np.ndarray | N
     milliseconds of "cluster" and "reject"; time_ns: (M,) the points' times, whose mean per
     cluster becomes its detection's time_ns (None: all at stamp_ns, the detections' stamp);
     counts: filled with the head-peak split's work (cluster.split_seeds); intensity: (M,) the
-    points' intensities, whose median per cluster becomes its detection's (None: unknown).
+    points' intensities, whose median per cluster becomes its detection's (None: unknown; NaN:
+    unknown for that point, as the points of a sensor that reports none).
     """
     t = time.perf_counter()
     label, n = cluster(
@@ -293,19 +296,29 @@ def mean_times(time_ns: np.ndarray, label: np.ndarray, n: int) -> np.ndarray:
     return t0 + np.rint(s).astype(np.int64)
 
 
+def _scan_intensity(scans) -> np.ndarray:
+    """(N,) the frame's points' intensities, NaN for those of a scan whose intensities are all 0:
+    a sensor (or driver) that reports none, whose zeros would drag a mixed rig's medians down."""
+    return np.concatenate([s.intensity if len(s.intensity) and s.intensity.max() > 0
+                           else np.full(len(s.intensity), np.nan, np.float32) for s in scans])
+
+
 def _head_median(z: np.ndarray, values: np.ndarray, label: np.ndarray, n: int, top: np.ndarray, band_m: float,
                  min_points: int) -> np.ndarray:
     """(n,) median of (M,) values over the points of each label (M,) within band_m of its top
-    (n,), heights z (M,); NaN for a label with fewer than min_points there."""
-    near = z >= top[label] - band_m
+    (n,), heights z (M,), NaN values skipped; NaN for a label with fewer than min_points values
+    there."""
+    near = (z >= top[label] - band_m) & np.isfinite(values)
     out = median_by_label(values[near], label[near], n)
     return np.where(np.bincount(label[near], minlength=n) >= min_points, out, np.nan)
 
 
 def median_by_label(values: np.ndarray, label: np.ndarray, n: int) -> np.ndarray:
-    """(n,) median of (M,) values per label (M,) in 0..n-1 (NaN for an empty label; the upper
-    middle value of an even count)."""
+    """(n,) median of (M,) values per label (M,) in 0..n-1, NaN values skipped (NaN for a label
+    without any; the upper middle value of an even count)."""
     out = np.full(n, np.nan)
+    ok = np.isfinite(values)
+    values, label = values[ok], label[ok]
     if len(values) == 0:
         return out
     order = np.lexsort((values, label))
@@ -398,7 +411,7 @@ class Detector:
         mp = pts[index]
         _lap(ms, "background", t)
         split: dict = {}
-        intensity = np.concatenate([s.intensity for s in scans])[index] if scans else None
+        intensity = _scan_intensity(scans)[index] if scans else None
         found = find_players(rel[index], c, sensor[index], predicted, ms, times[index], int(frame.observed_ns), split,
                              intensity)
         D = len(found.detections)
