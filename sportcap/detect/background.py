@@ -12,7 +12,8 @@ grass behind him, and a moving player never becomes background), except that
   closer range (something static was put there), unless a return on it lies within `hold_m` of a
   player the tracker follows (`apply`'s players): a tracked player who stands still stays
   foreground, an untracked one who stands that long fades into the background and comes back
-  the moment he moves;
+  the moment he moves. The hold lasts `hold_max_s` past `adopt_s`: a player-sized object put
+  down and tracked (a training mannequin) is adopted then, not kept as a track for good;
 - a cell that flickers is masked: one whose return, after showing its background, keeps coming
   back to the nearer surface it showed before (within FLICKER_SAME_M: a branch swaying in and out
   of a beam, a flag, the edge of a post or a table that the beam's footprint half covers).
@@ -191,12 +192,13 @@ class RangeBackground:
         motion_far_share: float = 0.01,
         motion_sweeps: int = 1,
         hold_m: float = 0.6,
+        hold_max_s: float = 120.0,
     ):
         self.margin_m, self.adopt_s, self.sky_s = margin_m, adopt_s, sky_s
         self.columns, self.bin_deg = columns, bin_deg
         self.flicker = (flicker_tau_s, flicker_max)
         self.motion_far_share, self.motion_sweeps = motion_far_share, motion_sweeps
-        self.hold_m = hold_m
+        self.hold_m, self.hold_max_s = hold_m, hold_max_s
         self._state: dict[str, _Image] = {}
         self._motion: dict[str, _Motion] = {}
 
@@ -231,6 +233,7 @@ class RangeBackground:
             for layer in (s.last, s.first):
                 if layer is not None:
                     layer.near_since[:] = np.inf
+                    layer.run_start[:] = np.inf
             s.last_hit[:] = 0.0
             s.last_s = None
         for m in self._motion.values():
@@ -277,7 +280,7 @@ class RangeBackground:
                 xy = points[i if ok.all() else np.flatnonzero(ok)[i], :2]
                 d2 = ((xy[:, None, :] - players[None, :, :2]) ** 2).sum(-1).min(1)
                 return np.isin(cells, cell[i[d2 <= self.hold_m**2]])
-        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker, held)
+        s.learn(cell, r, stamp_ns, self.margin_m, self.adopt_s, self.sky_s, self.flicker, held, self.hold_max_s)
         if ok.all():
             return moving
         none[ok] = moving
@@ -370,34 +373,41 @@ class _Motion:
 
 class _Layer:
     """One background surface per cell. bg: its range (0 = never seen, inf = sky); near_since:
-    start (s) of the cell's current run of returns closer than it (inf: none)."""
+    start (s) of the cell's current run of returns closer than it (inf: none), restarted by a
+    hold; run_start: the same run's first start, which a hold does not move."""
 
     def __init__(self, cells: int):
         self.bg = np.zeros(cells, np.float32)
         self.near_since = np.full(cells, np.inf, np.float32)
+        self.run_start = np.full(cells, np.inf, np.float32)
 
     def grow(self, layout: ImageLayout, rows: int, far: float) -> None:
         self.bg = add_rows(layout, self.bg, rows, far)
         self.near_since = add_rows(layout, self.near_since, rows, np.inf)
+        self.run_start = add_rows(layout, self.run_start, rows, np.inf)
 
     def learn(self, u: np.ndarray, f: np.ndarray, now: np.float32, margin: float, adopt_s: float,
-              held: Callable[[np.ndarray], np.ndarray] | None = None) -> np.ndarray:
+              held: Callable[[np.ndarray], np.ndarray] | None = None, hold_max_s: float = np.inf) -> np.ndarray:
         """Update cells u (K,) from their ranges f (K,) this sweep; returns which were near (K,).
-        held: (A,) cells about to adopt -> (A,) bool, on a tracked player: their runs start over."""
+        held: (A,) cells about to adopt -> (A,) bool, on a tracked player: their runs start over,
+        unless the run began adopt_s + hold_max_s ago or more."""
         b = self.bg[u]
         near = f < b - margin
         seen = u[~near]
         self.bg[seen] = np.maximum(b[~near], f[~near])
         self.near_since[seen] = np.inf
+        self.run_start[seen] = np.inf
         un = u[near]
         ns = np.minimum(self.near_since[un], now)  # a run starts now unless one is going on
+        run = np.minimum(self.run_start[un], now)
         adopt = now - ns >= adopt_s
         if held is not None and adopt.any():
             a = np.flatnonzero(adopt)
-            a = a[held(un[a])]
+            a = a[held(un[a]) & (now - run[a] < adopt_s + hold_max_s)]
             ns[a], adopt[a] = now, False
         self.bg[un[adopt]] = f[near][adopt]
         self.near_since[un] = np.where(adopt, np.inf, ns)
+        self.run_start[un] = np.where(adopt, np.inf, run)
         return near
 
 
@@ -457,9 +467,11 @@ class _Image:
         sky_s: float,
         flicker: tuple[float, float],
         held: Callable[[np.ndarray], np.ndarray] | None = None,
+        hold_max_s: float = np.inf,
     ) -> None:
         """Update from one sweep's (N,) cells and ranges (see the module docstring); held: which
-        of the cells about to adopt a range are on a tracked player (_Layer.learn)."""
+        of the cells about to adopt a range are on a tracked player, for at most hold_max_s past
+        adopt_s (_Layer.learn)."""
         now = np.float32((stamp_ns - self.t0_ns) * 1e-9)
         far = np.full(self.layout.cells, -np.inf, np.float32)
         np.maximum.at(far, cell, r)  # farthest return of each cell in this sweep
@@ -473,8 +485,8 @@ class _Image:
         if self.first is not None:
             close = np.full(self.layout.cells, np.inf, np.float32)
             np.minimum.at(close, cell, r)  # the nearest return of each cell in this sweep
-            self.first.learn(u, close[u], now, margin, adopt_s, held)
-        near = self.last.learn(u, f, now, margin, adopt_s, held)
+            self.first.learn(u, close[u], now, margin, adopt_s, held, hold_max_s)
+        near = self.last.learn(u, f, now, margin, adopt_s, held, hold_max_s)
         un, fn = u[near], f[near]  # the flicker counts change only on cells with a near return
         same = np.abs(fn - self.near_r[un]) < FLICKER_SAME_M
         again = ~self.was_near[un] & same

@@ -57,10 +57,13 @@ class DetectorConfig:
     # no return for sky_s gets an infinite background (sky); one whose returns stay closer for
     # adopt_s takes the closer range (something static was put there), but not while its return
     # lies within hold_m of where the tracker expects a player: a player who stands still (in a
-    # free-kick wall, waiting for a throw-in) stays foreground as long as he is tracked.
+    # free-kick wall, waiting for a throw-in) stays foreground while he is tracked, up to
+    # hold_max_s past adopt_s (a mannequin put down and tracked is adopted then, not kept as a
+    # track for good; a player who stands two minutes is found again when he moves).
     background_margin_m: float = setting(0.3, 0.0, math.inf)
     background_adopt_s: float = setting(20.0, 0.0, math.inf)
     background_hold_m: float = setting(0.6, 0.0, math.inf)
+    background_hold_max_s: float = setting(120.0, 0.0, math.inf)
     background_sky_s: float = setting(0.5, 0.0, math.inf)
     # Columns of a spinning sensor's range image: 0 = learn from its first sweep (and each ring's
     # azimuth offset); non-spinning scanners get a grid of background_bin_deg over elevation x azimuth.
@@ -342,7 +345,7 @@ class Detector:
         self.background = RangeBackground(c.background_margin_m, c.background_adopt_s, c.background_sky_s,
                                           c.background_columns, c.background_bin_deg, c.background_flicker_tau_s,
                                           c.background_flicker_max, c.motion_far_share, c.motion_sweeps,
-                                          c.background_hold_m)
+                                          c.background_hold_m, c.background_hold_max_s)
         self._zone = np.asarray(venue.activity_zone, np.float64)
         self.ground = GroundGrid(self._zone, c.ground_cell_m, c.ground_raise_m)
         self._frames = 0
