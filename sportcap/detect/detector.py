@@ -59,7 +59,8 @@ class DetectorConfig:
     # lies within hold_m of where the tracker expects a player: a player who stands still (in a
     # free-kick wall, waiting for a throw-in) stays foreground while he is tracked, up to
     # hold_max_s past adopt_s (a mannequin put down and tracked is adopted then, not kept as a
-    # track for good; a player who stands two minutes is found again when he moves).
+    # track for good; a player who stands two minutes is found again, on a new track, when he
+    # moves).
     background_margin_m: float = setting(0.3, 0.0, math.inf)
     background_adopt_s: float = setting(20.0, 0.0, math.inf)
     background_hold_m: float = setting(0.6, 0.0, math.inf)
