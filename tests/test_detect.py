@@ -132,43 +132,34 @@ def test_a_tracked_player_standing_still_is_not_adopted():
     assert held[8][1] > 50 and held[44][1] == 0  # the wall, put down at 0.5 s, is adopted all the same
 
 
+def still_player_tracks(frames: int, **config) -> list[tuple[int, str]]:
+    """The tracks reported at the end of a player walking in and standing still from 1 s on,
+    detected with the tracker's predictions (background_adopt_s 1 s and `config`)."""
+    from sportcap.track import Tracker
+
+    det = Detector(load_venue("football"), DetectorConfig(background_adopt_s=1.0, **config))
+    tracker, out = Tracker(), []
+    for k in range(frames):
+        t = k * 100_000_000
+        s = spin_scan(t, people=[(8.0, -3.0 + 0.3 * min(k, 10))])
+        predicted = tracker.predict(t)[1] if k else None
+        out = tracker.update(det.detect(Frame(k, t, (s,), t), predicted).detections)
+    return [(tr.track_id, tr.state) for tr in out]
+
+
 def test_a_player_standing_still_stays_tracked():
     # The detector hands the tracker's predictions to the background: a player who walks in and
     # stands still for four times adopt_s keeps his track; without the hold he fades out.
-    from sportcap.track import Tracker
-
-    def tracks_at_end(hold_m):
-        det = Detector(load_venue("football"), DetectorConfig(background_adopt_s=1.0, background_hold_m=hold_m))
-        tracker, out = Tracker(), []
-        for k in range(50):
-            t = k * 100_000_000
-            s = spin_scan(t, people=[(8.0, -3.0 + 0.3 * min(k, 10))])
-            predicted = tracker.predict(t)[1] if k else None
-            out = tracker.update(det.detect(Frame(k, t, (s,), t), predicted).detections)
-        return [(tr.track_id, tr.state) for tr in out]
-
-    assert tracks_at_end(0.6) == [(1, "confirmed")]
-    assert tracks_at_end(0.0) == []
+    assert still_player_tracks(50, background_hold_m=0.6) == [(1, "confirmed")]
+    assert still_player_tracks(50, background_hold_m=0.0) == []
 
 
 def test_the_hold_on_a_tracked_still_object_ends():
     # A player-sized object carried in and put down (a training mannequin) is tracked, so the
     # hold kept it foreground, and a track, for good. The hold lasts background_hold_max_s past
     # background_adopt_s: then the object is adopted and its track ends.
-    from sportcap.track import Tracker
-
-    def tracks_at_end(hold_max_s):
-        det = Detector(load_venue("football"), DetectorConfig(background_adopt_s=1.0, background_hold_max_s=hold_max_s))
-        tracker, out = Tracker(), []
-        for k in range(80):
-            t = k * 100_000_000
-            s = spin_scan(t, people=[(8.0, -3.0 + 0.3 * min(k, 10))])
-            predicted = tracker.predict(t)[1] if k else None
-            out = tracker.update(det.detect(Frame(k, t, (s,), t), predicted).detections)
-        return [(tr.track_id, tr.state) for tr in out]
-
-    assert tracks_at_end(2.0) == []  # still from 1 s, adopted from 1 + 1 + 2 s: gone by 8 s
-    assert tracks_at_end(10.0) == [(1, "confirmed")]
+    assert still_player_tracks(80, background_hold_max_s=2.0) == []  # adopted from 1 + 1 + 2 s: gone by 8 s
+    assert still_player_tracks(80, background_hold_max_s=10.0) == [(1, "confirmed")]
 
 
 def test_player_against_the_sky_is_moving():
