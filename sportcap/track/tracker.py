@@ -507,7 +507,8 @@ def _nearest_beside(xy: np.ndarray, taken: np.ndarray, idx: np.ndarray, min_sep_
 
 def log_intensity(intensity: np.ndarray) -> np.ndarray:
     """(D,) log of detections' median intensities (D,): the cue compares ratios, whatever the
-    sensor's scale; NaN stays NaN (unknown), 0 (a sensor without intensity) becomes ln 1e-3."""
+    sensor's scale; NaN stays NaN (unknown: detect gives it where no sensor reports intensity),
+    a median of 0 becomes ln 1e-3."""
     return np.log(np.maximum(intensity, 1e-3))
 
 
