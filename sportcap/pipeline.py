@@ -305,7 +305,7 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             "interrupted": stop.name, "problems": problems.counts, "python_warnings": py_warnings.to_json(),
             "input": source.kind, "sensors": {s: {**c, **judged.get(s, {})} for s, c in counts.to_json().items()},
             "pose": pose_info,
-            "offline": None if stitcher is None else {"swaps": stitcher.swaps, "links": stitcher.links},
+            "offline": None if stitcher is None else {"swaps": stitcher.swaps, "takeovers": stitcher.takeovers, "links": stitcher.links},
             "analytics": {k: analysed[k] for k in ("players", "teams", "speed_spikes", "accel_spikes")} if analysed else None,
             "outputs": sorted([*written, "summary.json"]),
         }

@@ -125,20 +125,91 @@ def test_offline_pass_tells_team_mates_apart_by_their_heads():
 
 def test_offline_pass_decides_a_swap_on_what_all_four_windows_show():
     # Regression (basketball seed 506, 16.3 s): track 1 (light) passes track 2 (dark) and comes
-    # out dark: the tracker handed it a third, dark player; track 2 is hidden after the contact
-    # (its detections too sparse to show a look). A look it lacks counted zero under both
-    # hypotheses, so the exchange cost nothing and won. Now only the parts all four windows show
-    # are compared: here none of them, and no exchange is made.
+    # out dark: the tracker handed it a third, dark player (track 3, who crossed the contact);
+    # track 2 is hidden after it (its detections too sparse to show a look). A look it lacks
+    # counted zero under both hypotheses, so the exchange cost nothing and won. Told from one
+    # after-look, an exchange is made only when no third track in the contact could be the one
+    # it shows: here track 3 could, whether his past is dark or unknown.
+    def frames(third_kit):
+        out = []
+        for k in range(110):
+            x = abs(k - 50) * 0.05
+            row = [state(1, (-x, 0.2), 1.8, LIGHT if k < 50 else DARK)]
+            row.append(state(2, (x, -0.2), 1.8, DARK, n=60 if k < 50 else 4))
+            row.append(state(3, (0.3, 0.1 * (k - 50)), 1.8, third_kit, n=60 if abs(k - 50) < 40 else 60))
+            out.append(row)
+        return out
+
+    for third_kit in (DARK, float("nan")):
+        maps, s = run_stitcher(frames(third_kit))
+        assert s.swaps == 0 and all(m == {1: 1, 2: 2, 3: 3} for m in maps), third_kit
+    maps, s = run_stitcher([[r[0], state(2, r[1].position[:2], 1.8, DARK), r[2]] for r in frames(DARK)])  # 2 seen after
+    assert s.swaps == 0  # he stayed dark: 1's change is not 2's doing
+
+
+def test_offline_pass_tells_one_after_look_against_both_pasts():
+    # Regression (corner seed 500, 13.4 s): two team-mates of one kit, 1.60 and 1.85 m tall, met
+    # in the box and the tracker traded them; one of them was never clear of the heap after it
+    # (no look). The other's look after it is his team-mate's past, not his own: exchanged.
     frames = []
     for k in range(110):
         x = abs(k - 50) * 0.05
-        row = [state(1, (-x, 0.2), 1.8, LIGHT if k < 50 else DARK)]
-        row.append(state(2, (x, -0.2), 1.8, DARK, n=60 if k < 50 else 4))
+        ids = (1, 2) if k < 50 else (2, 1)
+        tall = state(ids[0], (-x, 0.2), 1.85, LIGHT, head=55.0)
+        short = state(ids[1], (x, -0.2), 1.60, LIGHT, head=90.0, n=60 if ids[1] == 2 else 4)
+        frames.append([tall, short] if k < 50 else [short, tall])
+    maps, s = run_stitcher(frames)
+    assert s.swaps == 1
+    for k, (m, tracks) in enumerate(zip(maps, frames)):
+        assert {m[t.track_id]: t.top for t in tracks} == {1: 1.85, 2: 1.60}, k
+
+
+def test_offline_pass_looks_further_back_for_a_past_it_lacks():
+    # Regression (corner seed 521, 15.1 s): a dark and a light opponent traded in contact; the
+    # light one had stood in a heap for the 3 s before it (no clean frame), so his past was
+    # unknown and the spell undecided. His look from 3-6 s before decides it.
+    frames = []
+    for k in range(150):
+        x = abs(k - 90) * 0.05
+        ids = (1, 2) if k < 90 else (2, 1)
+        heap = 40 <= k < 90  # a third track 0.3 m from track 2
+        row = [state(ids[0], (-x, 0.2), 1.8, DARK), state(ids[1], (x, -0.2), 1.7, LIGHT)]
+        row.append(state(3, (x + 0.3, -0.2) if heap else (30.0, 30.0), 1.75, DARK))
         frames.append(row)
     maps, s = run_stitcher(frames)
-    assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
-    maps, s = run_stitcher([[r[0], state(2, r[1].position[:2], 1.8, DARK)] for r in frames])  # 2 seen after
-    assert s.swaps == 0  # he stayed dark: 1's change is not 2's doing
+    assert s.swaps == 1
+    assert all({m[t.track_id]: t.intensity for t in tracks[:2]} == {1: DARK, 2: LIGHT} for m, tracks in zip(maps, frames))
+    maps, s = run_stitcher(frames, TrackerConfig(offline=True, offline_window_max_s=3.0))
+    assert s.swaps == 0  # the test can fail: within 3 s there is no past to compare
+
+
+def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
+    # Regression (corner seed 551, 14.5 s; free-kick 550): a player (track 1, 1.55 m, pale head)
+    # goes to ground beside a taller team-mate (track 2, 1.95 m, dark head); his track moves onto
+    # the team-mate's upper body, never clear of him, and he gets a new track (3) once he is up,
+    # where he fell. Track 3 is his: it looks as track 1 did, and track 1 no longer does.
+    def frames(shadow_top, shadow_head):
+        out = []
+        for k in range(120):
+            me = (0.02 * k, 0.0)
+            mate = (0.02 * k, 0.9)
+            row = [state(2, mate, 1.95, LIGHT, head=40.0)]
+            if k < 50:
+                row.append(state(1, me, 1.55, LIGHT, head=90.0))
+            else:  # on the team-mate's far side, 0.3 m from him
+                row.append(state(1, (mate[0], mate[1] + 0.3), shadow_top, LIGHT, head=shadow_head))
+            if k >= 60:
+                row.append(state(3, (me[0], me[1] + 0.1), 1.55, LIGHT, head=90.0))
+            out.append(row)
+        return out
+
+    maps, s = run_stitcher(frames(1.9, 40.0))
+    assert s.takeovers == 1 and s.swaps == 0
+    for k, m in enumerate(maps):
+        assert m[2] == 2 and (m[1] == 1 if k < 60 else m == {1: 3, 2: 2, 3: 1}), k
+    # a newborn beside a track that goes on looking as it did (a fragment) takes nothing
+    maps, s = run_stitcher(frames(1.55, 90.0))
+    assert s.takeovers == 0 and all(m[1] == 1 for m in maps)
 
 
 def test_offline_pass_decides_a_contact_longer_than_its_lag():
@@ -262,6 +333,6 @@ def test_process_offline_writes_the_same_frames(session, tmp_path):
         assert r.returncode == 0, r.stderr
         runs[name] = json.loads((tmp_path / name / "summary.json").read_text())
         runs[name + "_rows"] = (tmp_path / name / "tracks.csv").read_text().splitlines()
-    assert runs["online"]["offline"] is None and set(runs["offline"]["offline"]) == {"swaps", "links"}
+    assert runs["online"]["offline"] is None and set(runs["offline"]["offline"]) == {"swaps", "takeovers", "links"}
     assert runs["offline"]["frames"] == runs["online"]["frames"]
     assert len(runs["offline_rows"]) == len(runs["online_rows"])  # every frame's tracks written, renamed at most

@@ -3,20 +3,30 @@
 The online tracker decides each frame from the past alone, and where players were in contact it
 may have handed their tracks to each other. Hindsight shows it: once they part, each track goes
 on with the other player's kit intensity and stature. The pass holds the tracker's output
-`offline_lag_s` back and fixes two kinds of error over what it holds:
+`offline_lag_s` back and fixes three kinds of error over what it holds:
 
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
    log intensities, over all their points and over their heads', and of their tops, from frames
    where no other track was within `offline_clean_m` and its detection held LOOK_POINTS points or
-   more) is compared, on what all four windows show: when the two fit each other's past better
-   than their own by `offline_margin` (a chi-square with `offline_intensity_sigma`,
-   `offline_head_sigma` and `offline_height_sigma_m` per median) and fit it within
-   `offline_swap_fit`, their identities are exchanged from the spell's closest approach on (or
-   from the first frame still held, for a spell longer than the lag). A spell is decided once
-   its after-window is in, on frames that may already have been given out: the pass keeps
-   `offline_history_s` of them for that.
-2. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
+   more; a look the frames before do not show is taken from as far back as
+   `offline_window_max_s`) is compared, on what all four windows show: when the two fit each
+   other's past better than their own by `offline_margin` (a chi-square with
+   `offline_intensity_sigma`, `offline_head_sigma` and `offline_height_sigma_m` per median) and
+   fit it within `offline_swap_fit`, their identities are exchanged from the spell's closest
+   approach on (or from the first frame still held, for a spell longer than the lag). Where one
+   track shows no look after, the other's is told against both pasts and must fit one as closely
+   as one player's looks drift (DRIFT), no third track in contact with them fitting it as well.
+   A spell is decided once its after-window is in, on frames that may already have been given
+   out: the pass keeps `offline_history_s` of them.
+2. Takeovers. A track born within `offline_contact_m` of where another was in the
+   `offline_window_s` before, that looks as the other did before (within DRIFT) while the other
+   no longer does (by `offline_margin`), is that player: the other's track had moved onto a
+   neighbour's body (a player gone to ground beside a taller team-mate leaves his prediction on
+   the team-mate's upper body). The two exchange identities from the birth on. The other's look
+   after it is taken from every frame when none is clean: a track that shadows a neighbour is
+   never clear of him.
+3. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
    `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
    in between (and a metre), are one player when they look alike: tracklet stitching, the ends
    and starts in the buffer assigned to each other by least cost (Hungarian).
@@ -56,6 +66,9 @@ class Stitcher:
 
     EVERY = 5  # frames between decisions
     LOOK_POINTS = 10  # a sparser detection's top and intensity say little of who it is
+    # What one player's looks drifting by their 99th-percentile step costs him (the sigmas are set
+    # so, see TrackerConfig): how closely one track's look must fit another's to be his.
+    DRIFT = 3.0
 
     def __init__(self, config: TrackerConfig):
         self.cfg = config
@@ -67,7 +80,7 @@ class Stitcher:
         self._map: dict[int, int] = {}  # online id -> offline id, for the frames to come
         self._decided: set[tuple[int, int, int]] = set()
         self._linked: set[int] = set()  # offline ids continued under another's
-        self.swaps = self.links = 0
+        self.swaps = self.takeovers = self.links = 0
 
     def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int]]]:
         raw = np.array([t.track_id for t in tracks], np.int64)
@@ -113,16 +126,25 @@ class Stitcher:
 
     def _decide(self, force: bool) -> None:
         for _ in range(64):  # each change renames tracks in later frames: look again
-            if not (self._swap(force) or self._link(force)):
+            if not (self._swap(force) or self._takeover(force) or self._link(force)):
                 return
 
-    def _looks(self, ident: int, lo_ns: int, hi_ns: int) -> np.ndarray:
+    def _looks(self, ident: int, lo_ns: int, hi_ns: int, clean: bool = True) -> np.ndarray:
         """(3,) medians of log intensities (all, head) and top of offline id `ident` over clean
-        frames in [lo_ns, hi_ns], NaN where fewer than 3 measurements."""
-        rows = [f.look[(f.out == ident) & f.clean] for f in self._frames if lo_ns <= f.stamp <= hi_ns]
+        frames (any, if not `clean`) in [lo_ns, hi_ns], NaN where fewer than 3 measurements."""
+        rows = [f.look[(f.out == ident) & (f.clean | (not clean))] for f in self._frames if lo_ns <= f.stamp <= hi_ns]
         v = np.concatenate(rows) if rows else np.zeros((0, 3))
         ok = np.isfinite(v)
         return np.array([np.median(v[ok[:, k], k]) if ok[:, k].sum() >= 3 else np.nan for k in range(3)])
+
+    def _past(self, ident: int, edge_ns: int) -> np.ndarray:
+        """(3,) looks of `ident` over offline_window_s before edge_ns, each one missing there taken
+        from as far back as offline_window_max_s."""
+        look = self._looks(ident, edge_ns - round(self.cfg.offline_window_s * 1e9), edge_ns - 1)
+        if np.isfinite(look).all():
+            return look
+        return np.where(np.isfinite(look), look,
+                        self._looks(ident, edge_ns - round(self.cfg.offline_window_max_s * 1e9), edge_ns - 1))
 
     def _mismatch(self, a: np.ndarray, b: np.ndarray) -> float:
         """Chi-square between two (3,) looks (0 for a part either lacks)."""
@@ -151,22 +173,82 @@ class Stitcher:
                     continue
                 self._decided.add(key)
                 t0, t1 = frames[k0].stamp, frames[k1].stamp
-                before = [self._looks(x, t0 - w, t0 - 1) for x in (a, b)]
+                before = [self._past(x, t0) for x in (a, b)]
                 after = [self._looks(x, t1 + 1, t1 + w) for x in (a, b)]
                 # Only what all four windows show: a look one lacks counted zero for either
-                # hypothesis and handed the decision to the others.
-                known = np.isfinite(np.array(before + after)).all(0)
+                # hypothesis and handed the decision to the others. Where one track shows none
+                # after (lost, or never clear of a heap), the other's after-look is told against
+                # both before-looks (each hypothesis keeps one term) and must fit one of them as
+                # closely as one player's looks drift.
+                fin = np.isfinite(np.array(before + after))
+                known, single = fin.all(0), not fin.all(0).any()
+                if single:
+                    known = fin[:2].all(0) & fin[2:].any(0)
                 if not known.any():
                     continue
                 before, after = ([np.where(known, v, np.nan) for v in looks] for looks in (before, after))
                 keep = self._mismatch(before[0], after[0]) + self._mismatch(before[1], after[1])
                 swap = self._mismatch(before[0], after[1]) + self._mismatch(before[1], after[0])
                 # Exchanged only when the exchange fits too: where neither does, a third player
-                # was in it (a track handed from one to another to a third), not a pair swap.
-                if keep - swap > self.cfg.offline_margin and swap <= self.cfg.offline_swap_fit:
+                # was in it (a track handed from one to another to a third), not a pair swap; told
+                # from one after-look, only when no third track in contact could be the one it shows.
+                if keep - swap > self.cfg.offline_margin and (
+                        swap <= self.DRIFT and not self._third(frames[k0:k1 + 1], (a, b), t0, known, after, swap)
+                        if single else swap <= self.cfg.offline_swap_fit):
                     self._rename(min(spell, key=lambda h: h[1])[0], {a: b, b: a})
                     self.swaps += 1
                     return True
+        return False
+
+    def _third(self, spell: list[_Frame], pair: tuple[int, int], t0: int, known: np.ndarray,
+               after: list[np.ndarray], swap: float) -> bool:
+        """Whether a third track in contact with the pair during the spell may be the one whose
+        look the pair's single after-look shows: its past unknown, or within offline_margin of
+        the exchange's fit."""
+        seen = after[0] if np.isfinite(after[0]).any() else after[1]
+        others = {o for f in spell for row in f.out[f.pairs].tolist() if set(row) & set(pair) for o in row} - set(pair)
+        for c in sorted(others):
+            past = np.where(known, self._past(c, t0), np.nan)
+            if not np.isfinite(past[known]).all() or self._mismatch(past, seen) <= swap + self.cfg.offline_margin:
+                return True
+        return False
+
+    def _takeover(self, force: bool) -> bool:
+        """Give a newborn track the identity of the one it took over from; True if any."""
+        frames = list(self._frames)
+        if not frames:
+            return False
+        cfg = self.cfg
+        newest = frames[-1].stamp
+        w = round(cfg.offline_window_s * 1e9)
+        born: dict[int, int] = {}
+        for k, f in enumerate(frames):
+            for o in f.out.tolist():
+                born.setdefault(o, k)
+        for s, k0 in sorted(born.items(), key=lambda kv: kv[1]):
+            ts = frames[k0].stamp
+            if k0 == 0 or (0, s, ts) in self._decided or (ts + w > newest and not force):
+                continue
+            self._decided.add((0, s, ts))
+            at = frames[k0].xy[frames[k0].out == s][0]
+            near = {o for f in frames[:k0 + 1] if f.stamp >= ts - w
+                    for o, p in zip(f.out.tolist(), f.xy) if o != s and np.linalg.norm(p - at) < cfg.offline_contact_m}
+            best, gain = None, cfg.offline_margin
+            for t in sorted(near):
+                before, mine, after = self._past(t, ts), self._looks(s, ts, ts + w), self._looks(t, ts + 1, ts + w)
+                if not np.isfinite(after).any():  # never clear of the neighbour it shadows
+                    after = self._looks(t, ts + 1, ts + w, clean=False)
+                known = np.isfinite(np.array([before, mine, after])).all(0)
+                if not known.any():
+                    continue
+                before, mine, after = (np.where(known, v, np.nan) for v in (before, mine, after))
+                keep, take = self._mismatch(before, after), self._mismatch(before, mine)
+                if keep - take > gain and take <= self.DRIFT:
+                    best, gain = t, keep - take
+            if best is not None:
+                self._rename(k0, {best: s, s: best})
+                self.takeovers += 1
+                return True
         return False
 
     def _link(self, force: bool) -> bool:

@@ -177,21 +177,24 @@ class TrackerConfig:
     # their looks (median log intensity, sigma offline_intensity_sigma; that of the head, sigma
     # offline_head_sigma; top, sigma offline_height_sigma_m; over offline_window_s each side, from
     # frames where no other track is within offline_clean_m: at 1 m a basketball player was rarely
-    # clean) fit each other's better than their own by offline_margin (chi-square), compared on
-    # what all four windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six
-    # degrees of freedom, three looks of two tracks; where neither fits, a third player was in
-    # it); each sigma is the look's 99th-percentile step between one player's consecutive windows
-    # over sqrt(6), so that such a drift costs a track 3, less than offline_margin
+    # clean; a look missing before is taken from as far back as offline_window_max_s) fit each
+    # other's better than their own by offline_margin (chi-square), compared on what all four
+    # windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six degrees of
+    # freedom, three looks of two tracks; where neither fits, a third player was in it); each
+    # sigma is the look's 99th-percentile step between one player's consecutive windows over
+    # sqrt(6), so that such a drift costs a track 3, less than offline_margin
     # (tools/look_drift.py on the dev corners and basketball: steps of 0.25, 0.34 and 0.26; at
-    # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures); a track that ended
-    # continues as one started at most offline_link_max_s later, within a
-    # metre plus offline_link_speed_mps x the gap, that looks like it. Decisions see
-    # offline_history_s of frames, those given out too (a spell longer than the lag is decided on
-    # the looks from before it).
+    # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures). A track born where
+    # another was, looking as it did while it no longer does, takes over its identity; a track
+    # that ended continues as one started at most offline_link_max_s later, within a metre plus
+    # offline_link_speed_mps x the gap, that looks like it. Decisions see offline_history_s of
+    # frames, those given out too (a spell longer than the lag is decided on the looks from
+    # before it).
     offline: bool = False
     offline_lag_s: float = setting(12.0, 0.001, math.inf)
     offline_history_s: float = setting(30.0, 0.0, math.inf)
     offline_window_s: float = setting(3.0, 0.001, math.inf)
+    offline_window_max_s: float = setting(6.0, 0.001, math.inf)
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
     offline_clean_m: float = setting(0.7, 0.0, math.inf)
     offline_margin: float = setting(5.0, 0.0, math.inf)
@@ -209,6 +212,8 @@ class TrackerConfig:
             ("low_thresh", self.low_thresh <= self.high_thresh, f"must be at most high_thresh ({self.high_thresh:g})"),
             ("lost_gate_max_m", self.lost_gate_max_m >= self.gate_m, f"must be at least gate_m ({self.gate_m:g})"),
             ("confirm_window", self.confirm_window >= self.min_hits, f"must be at least min_hits ({self.min_hits})"),
+            ("offline_window_max_s", self.offline_window_max_s >= self.offline_window_s,
+             f"must be at least offline_window_s ({self.offline_window_s:g})"),
             ("offline_lag_s", self.offline_lag_s >= 2 * self.offline_window_s,
              f"must be at least 2 x offline_window_s ({2 * self.offline_window_s:g})"),
         ):
