@@ -184,13 +184,13 @@ def test_offline_pass_looks_further_back_for_a_past_it_lacks():
 
 
 def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
-    # Regression (corner seed 551, 14.5 s; free-kick 550): a player (track 1, 1.55 m, pale head)
+    # Regression (corner seed 551, 14.5 s): a player (track 1, 1.55 m, pale head)
     # goes to ground beside a taller team-mate (track 2, 1.95 m, dark head); his track moves onto
     # the team-mate's upper body, never clear of him, and he gets a new track (3) once he is up,
     # where he fell. Track 3 is his: it looks as track 1 did, and track 1 no longer does.
-    def frames(shadow_top, shadow_head):
+    def frames(shadow_top, shadow_head, born=60):
         out = []
-        for k in range(120):
+        for k in range(150):
             me = (0.02 * k, 0.0)
             mate = (0.02 * k, 0.9)
             row = [state(2, mate, 1.95, LIGHT, head=40.0)]
@@ -198,7 +198,7 @@ def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
                 row.append(state(1, me, 1.55, LIGHT, head=90.0))
             else:  # on the team-mate's far side, 0.3 m from him
                 row.append(state(1, (mate[0], mate[1] + 0.3), shadow_top, LIGHT, head=shadow_head))
-            if k >= 60:
+            if k >= born:
                 row.append(state(3, (me[0], me[1] + 0.1), 1.55, LIGHT, head=90.0))
             out.append(row)
         return out
@@ -210,6 +210,12 @@ def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
     # a newborn beside a track that goes on looking as it did (a fragment) takes nothing
     maps, s = run_stitcher(frames(1.55, 90.0))
     assert s.takeovers == 0 and all(m[1] == 1 for m in maps)
+    # Regression (corner seed 519, 4.5 s): the old track had left him more than 3 s before he was
+    # found again; in those 3 s it came no nearer than 1.1 m (1.75 m there) to where he was born.
+    maps, s = run_stitcher(frames(1.9, 40.0, born=90))
+    assert s.takeovers == 1 and maps[100] == {1: 3, 2: 2, 3: 1}
+    maps, s = run_stitcher(frames(1.9, 40.0, born=90), TrackerConfig(offline=True, offline_takeover_m=1.0))
+    assert s.takeovers == 0  # the test can fail: within a metre there is no candidate
 
 
 def test_offline_pass_decides_a_contact_longer_than_its_lag():

@@ -19,7 +19,7 @@ on with the other player's kit intensity and stature. The pass holds the tracker
    as one player's looks drift (DRIFT), no third track in contact with them fitting it as well.
    A spell is decided once its after-window is in, on frames that may already have been given
    out: the pass keeps `offline_history_s` of them.
-2. Takeovers. A track born within `offline_contact_m` of where another was in the
+2. Takeovers. A track born within `offline_takeover_m` of where another was in the
    `offline_window_s` before, that looks as the other did before (within DRIFT) while the other
    no longer does (by `offline_margin`), is that player: the other's track had moved onto a
    neighbour's body (a player gone to ground beside a taller team-mate leaves his prediction on
@@ -232,7 +232,7 @@ class Stitcher:
             self._decided.add((0, s, ts))
             at = frames[k0].xy[frames[k0].out == s][0]
             near = {o for f in frames[:k0 + 1] if f.stamp >= ts - w
-                    for o, p in zip(f.out.tolist(), f.xy) if o != s and np.linalg.norm(p - at) < cfg.offline_contact_m}
+                    for o, p in zip(f.out.tolist(), f.xy) if o != s and np.linalg.norm(p - at) < cfg.offline_takeover_m}
             best, gain = None, cfg.offline_margin
             for t in sorted(near):
                 before, mine, after = self._past(t, ts), self._looks(s, ts, ts + w), self._looks(t, ts + 1, ts + w)

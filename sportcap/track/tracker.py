@@ -184,12 +184,14 @@ class TrackerConfig:
     # sigma is the look's 99th-percentile step between one player's consecutive windows over
     # sqrt(6), so that such a drift costs a track 3, less than offline_margin
     # (tools/look_drift.py on the dev corners and basketball: steps of 0.25, 0.34 and 0.26; at
-    # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures). A track born where
-    # another was, looking as it did while it no longer does, takes over its identity; a track
-    # that ended continues as one started at most offline_link_max_s later, within a metre plus
-    # offline_link_speed_mps x the gap, that looks like it. Decisions see offline_history_s of
-    # frames, those given out too (a spell longer than the lag is decided on the looks from
-    # before it).
+    # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures). A track born within
+    # offline_takeover_m of where another was in the offline_window_s before, looking as it did
+    # while it no longer does, takes over its identity (a track that drifts off its player can
+    # be metres from where he is found again: 1.75 m on corner 519; 1, 1.5, 2, 3 and 5 m fix 0,
+    # 0, 2, 3 and 3 dev sessions, none made worse); a track that ended continues as one started
+    # at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the gap,
+    # that looks like it. Decisions see offline_history_s of frames, those given out too (a
+    # spell longer than the lag is decided on the looks from before it).
     offline: bool = False
     offline_lag_s: float = setting(12.0, 0.001, math.inf)
     offline_history_s: float = setting(30.0, 0.0, math.inf)
@@ -197,6 +199,7 @@ class TrackerConfig:
     offline_window_max_s: float = setting(6.0, 0.001, math.inf)
     offline_contact_m: float = setting(1.0, 0.001, math.inf)
     offline_clean_m: float = setting(0.7, 0.0, math.inf)
+    offline_takeover_m: float = setting(3.0, 0.0, math.inf)
     offline_margin: float = setting(5.0, 0.0, math.inf)
     offline_swap_fit: float = setting(16.8, 0.0, math.inf)
     offline_intensity_sigma: float = setting(0.10, 0.0001, math.inf)
