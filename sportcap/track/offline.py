@@ -192,9 +192,9 @@ class Stitcher:
                 # Exchanged only when the exchange fits too: where neither does, a third player
                 # was in it (a track handed from one to another to a third), not a pair swap; told
                 # from one after-look, only when no third track in contact could be the one it shows.
-                if keep - swap > self.cfg.offline_margin and (
-                        swap <= self.DRIFT and not self._third(frames[k0:k1 + 1], (a, b), t0, known, after, swap)
-                        if single else swap <= self.cfg.offline_swap_fit):
+                fit = self.DRIFT if single else self.cfg.offline_swap_fit
+                if keep - swap > self.cfg.offline_margin and swap <= fit and not (
+                        single and self._third(frames[k0:k1 + 1], (a, b), t0, known, after, swap)):
                     self._rename(min(spell, key=lambda h: h[1])[0], {a: b, b: a})
                     self.swaps += 1
                     return True

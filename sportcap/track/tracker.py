@@ -187,10 +187,10 @@ class TrackerConfig:
     # 0.08 a team-mate whose kit median moved 0.37 outweighed two statures). A track born within
     # offline_takeover_m of where another was in the offline_window_s before, looking as it did
     # while it no longer does, takes over its identity (a track that drifts off its player can
-    # be metres from where he is found again: 1.75 m on corner 519; 1, 1.5, 2, 3 and 5 m fix 0,
-    # 0, 2, 3 and 3 dev sessions, none made worse); a track that ended continues as one started
-    # at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the gap,
-    # that looks like it. Decisions see offline_history_s of frames, those given out too (a
+    # be metres from where he is found again: 1.75 m on corner 519; at 1 m corners 510, 519 and
+    # 523 keep swaps that 3 m undoes, docs/tracking.md); a track that ended continues as one
+    # started at most offline_link_max_s later, within a metre plus offline_link_speed_mps x the
+    # gap, that looks like it. Decisions see offline_history_s of frames, those given out too (a
     # spell longer than the lag is decided on the looks from before it).
     offline: bool = False
     offline_lag_s: float = setting(12.0, 0.001, math.inf)
