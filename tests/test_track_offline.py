@@ -342,3 +342,22 @@ def test_process_offline_writes_the_same_frames(session, tmp_path):
     assert runs["online"]["offline"] is None and set(runs["offline"]["offline"]) == {"swaps", "takeovers", "links"}
     assert runs["offline"]["frames"] == runs["online"]["frames"]
     assert len(runs["offline_rows"]) == len(runs["online_rows"])  # every frame's tracks written, renamed at most
+
+
+def test_glued_tracks_finds_runs_closer_than_two_bodies():
+    # tools/glued_tracks.py: tracks 1 and 2 are 0.2 m apart in frames 10-29 but for a one-frame
+    # gap (one run), tracks 1 and 3 0.2 m apart in frames 40-44 only (too short), track 4 always
+    # 0.5 m from track 1 (a post-up: not closer than two bodies).
+    from conftest import load_tool
+
+    tool = load_tool("glued_tracks")
+    ids, pos = [], []
+    for k in range(60):
+        near2 = 10 <= k < 30 and k != 20
+        near3 = 40 <= k < 45
+        ids.append(np.array([1, 2, 3, 4]))
+        pos.append(np.array([[0.0, 0.0, 1.8], [0.2 if near2 else 3.0, 0.0, 1.8], [0.0, 0.2 if near3 else 5.0, 1.8],
+                             [0.0, -0.5, 1.8]]))
+    assert tool.glued_runs(ids, pos, 0.35, 15) == [(1, 2, 10, 29)]
+    assert tool.glued_runs(ids, pos, 0.35, 5) == [(1, 2, 10, 29), (1, 3, 40, 44)]
+    assert tool.glued_runs(ids, pos, 0.6, 50) == [(1, 4, 0, 59)]
