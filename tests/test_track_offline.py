@@ -136,7 +136,7 @@ def test_offline_pass_decides_a_swap_on_what_all_four_windows_show():
             x = abs(k - 50) * 0.05
             row = [state(1, (-x, 0.2), 1.8, LIGHT if k < 50 else DARK)]
             row.append(state(2, (x, -0.2), 1.8, DARK, n=60 if k < 50 else 4))
-            row.append(state(3, (0.3, 0.1 * (k - 50)), 1.8, third_kit, n=60 if abs(k - 50) < 40 else 60))
+            row.append(state(3, (0.3, 0.1 * (k - 50)), 1.8, third_kit))
             out.append(row)
         return out
 

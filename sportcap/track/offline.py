@@ -181,7 +181,8 @@ class Stitcher:
                 # both before-looks (each hypothesis keeps one term) and must fit one of them as
                 # closely as one player's looks drift.
                 fin = np.isfinite(np.array(before + after))
-                known, single = fin.all(0), not fin.all(0).any()
+                known = fin.all(0)
+                single = not known.any()
                 if single:
                     known = fin[:2].all(0) & fin[2:].any(0)
                 if not known.any():
