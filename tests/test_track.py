@@ -466,6 +466,7 @@ def test_detections_validation():
     ({"confirm_window": 2}, "tracker: confirm_window: must be at least min_hits"),
     ({"offline_lag_s": 5.0}, "tracker: offline_lag_s: must be at least 2 x offline_window_s"),
     ({"offline_window_max_s": 2.0}, "tracker: offline_window_max_s: must be at least offline_window_s"),
+    ({"offline_takeover_m": -1.0}, "tracker.offline_takeover_m: expected a number in [0, "),
     ({"body_sep_m": -0.1}, "tracker.body_sep_m: expected a number in [0, "),
     ({"body_sep_min_points": 2.5}, "tracker.body_sep_min_points: expected an integer"),
     ({"offline_head_sigma": 0.0}, "tracker.offline_head_sigma: expected a number in [0.0001, "),
