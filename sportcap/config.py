@@ -125,6 +125,37 @@ def find_config(kind: str, name_or_path: str | os.PathLike) -> Path:
     )
 
 
+class UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a mapping naming one key twice: PyYAML keeps the last one
+    silently, so a setting written twice (one of them a stale value) would pass unnoticed."""
+
+
+def _unique_mapping(loader: UniqueKeyLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
+    seen = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if isinstance(key, typing.Hashable) and key in seen:
+            raise yaml.constructor.ConstructorError("while constructing a mapping", node.start_mark,
+                                                    f"duplicate key {key!r}", key_node.start_mark)
+        seen.add(key)
+    return loader.construct_mapping(node, deep)
+
+
+UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text as Python data (UniqueKeyLoader); yaml.YAMLError if it is not (see yaml_problem)."""
+    return yaml.load(text, Loader=UniqueKeyLoader)
+
+
+def yaml_problem(e: yaml.YAMLError) -> str:
+    """One line saying where and what a YAML error is: 'line N: problem'."""
+    mark = getattr(e, "problem_mark", None)
+    where = f"line {mark.line + 1}: " if mark is not None else ""
+    return where + (getattr(e, "problem", None) or str(e).splitlines()[0])
+
+
 def read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
     """The YAML at path as Python data, with its `base:` file's sections under its own."""
     source = display_path(path)
@@ -133,12 +164,9 @@ def read_mapping(path: str | os.PathLike, chain: tuple[Path, ...] = ()) -> Any:
     except OSError as e:
         raise ConfigError(f"{source}: cannot read: {e.strerror or e}") from None
     try:
-        data = yaml.safe_load(text)
+        data = parse_yaml(text)
     except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(e, "problem", None) or str(e).splitlines()[0]
-        raise ConfigError(f"{source}: invalid YAML: {where}{problem}") from None
+        raise ConfigError(f"{source}: invalid YAML: {yaml_problem(e)}") from None
     if not isinstance(data, dict) or "base" not in data:
         return data
     base = data.pop("base")

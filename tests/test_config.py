@@ -78,3 +78,22 @@ def test_the_default_pipeline_file_changes_nothing():
     from sportcap.pipeline import PipelineConfig
 
     assert PipelineConfig.load("default") == PipelineConfig.load(None) == PipelineConfig()
+
+
+def test_a_key_written_twice_is_refused_naming_it_and_its_line(tmp_path):
+    # Regression: configs/pipeline/sparse.yaml once named a tracker setting twice, which PyYAML
+    # takes silently (the last wins). Pipeline configs and batch manifests refuse it.
+    from sportcap.batch.manifest import ManifestError, load_manifest
+    from sportcap.pipeline import PipelineConfig
+
+    bad = tmp_path / "twice.yaml"
+    bad.write_text("tracker:\n  high_thresh: 0.3\n  weak_min_hits: 0\n  weak_min_hits: 4\n")
+    with pytest.raises(ConfigError, match=r"twice.yaml: invalid YAML: line 4: duplicate key 'weak_min_hits'"):
+        PipelineConfig.load(str(bad))
+    good = tmp_path / "once.yaml"
+    good.write_text("tracker:\n  high_thresh: 0.3\n  weak_min_hits: 0\n")
+    assert PipelineConfig.load(str(good)).tracker.weak_min_hits == 0
+    manifest = tmp_path / "season.yaml"
+    manifest.write_text("logs:\n  - a.mcap\nlogs:\n  - b.mcap\n")
+    with pytest.raises(ManifestError, match=r"season.yaml: not valid YAML \(line 3: duplicate key 'logs'\)"):
+        load_manifest(manifest, check_logs=False)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from sportcap.config import display_path, find_config
+from sportcap.config import display_path, find_config, parse_yaml, yaml_problem
 from sportcap.errors import ConfigError
 
 ENTRY_KEYS = ("name", "log", "gt", "venue", "calibration", "config")
@@ -83,11 +83,11 @@ def _folder(folder: Path) -> list[Entry]:
 def _yaml(path: Path) -> tuple[list[Entry], list[str]]:
     src = display_path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = parse_yaml(path.read_text())
     except (OSError, UnicodeDecodeError) as e:
         return [], [f"{src}: cannot read ({e})"]
     except yaml.YAMLError as e:
-        return [], [f"{src}: not valid YAML ({str(e).splitlines()[0]})"]
+        return [], [f"{src}: not valid YAML ({yaml_problem(e)})"]
     if not isinstance(doc, dict):
         return [], [f"{src}: expected a mapping with a 'logs' list, got {type(doc).__name__}"]
     problems = [f"{src}: unknown key {k!r} (known: logs)" for k in doc if k != "logs"]
