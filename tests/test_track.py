@@ -406,7 +406,8 @@ def test_predict_is_pure_and_matches_next_prior(monkeypatch):
 
 
 def test_life_cycle():
-    cfg = TrackerConfig()
+    # strong detections only; the weak path (weak_min_hits) is off here and tested below
+    cfg = TrackerConfig(weak_min_hits=0)
     tracker = Tracker(cfg)
     # Tentative: not reported before min_hits; a one-frame false positive never is.
     assert tracker.update(frame(0, [[0.0, 0.0], [20.0, 20.0]])) == []
@@ -436,6 +437,24 @@ def test_life_cycle():
     assert [s.track_id for s in out] == [3, 5]  # ids are never reused
 
 
+def test_a_few_point_player_is_confirmed_on_weak_hits():
+    # Regression (corner seed 563): a keeper crouched in his goal mouth gave 2-7 points a frame,
+    # confidence 0.23-0.69; three hits of high_thresh in four frames were rare and he went
+    # untracked for 16 s. A tentative track started by a strong detection is confirmed after
+    # weak_min_hits hits of any confidence within weak_window frames.
+    conf = [0.6, 0.3, 0.4, 0.25, 0.6, 0.3, 0.35, 0.45, 0.24, 0.3] * 3
+    frames = [frame(k * STEP_NS, [[50.0, -2.4]], conf=np.array([c]), n_points=np.array([4])) for k, c in enumerate(conf)]
+    ids, _ = run(Tracker(), frames)
+    assert all(len(i) == 0 for i in ids[:7]) and all(len(i) == 1 for i in ids[7:]), ids
+    # the test can fail: without the weak path (configs/pipeline/sparse.yaml), no track
+    ids, _ = run(Tracker(TrackerConfig(weak_min_hits=0)), frames)
+    assert all(len(i) == 0 for i in ids)
+    # a weak track seen in fewer than weak_min_hits of its first weak_window frames is dropped
+    gappy = [f if k % 10 < 5 else frame(k * STEP_NS, np.zeros((0, 2))) for k, f in enumerate(frames)]
+    ids, _ = run(Tracker(), gappy)
+    assert all(len(i) == 0 for i in ids)
+
+
 def test_detections_validation():
     with pytest.raises(ValueError, match="Detections.size"):
         Detections(0, np.zeros((2, 3)), np.zeros((3, 3)), np.zeros(2), np.zeros(2))
@@ -461,6 +480,7 @@ def test_detections_validation():
     ({"gate_m": "2"}, "tracker.gate_m: expected a number"),
     ({"min_hits": 0}, "tracker.min_hits: expected an integer in [1, "),
     ({"low_thresh": 0.8}, "tracker: low_thresh: must be at most high_thresh"),
+    ({"weak_min_hits": 12}, "tracker: weak_window: must be at least weak_min_hits"),
     ({"confidence_weight": -1.0}, "tracker.confidence_weight: expected a number in [0, "),
     ({"birth_min_sep_m": -0.1}, "tracker.birth_min_sep_m: expected a number in [0, "),
     ({"confirm_window": 2}, "tracker: confirm_window: must be at least min_hits"),

@@ -104,6 +104,16 @@ class TrackerConfig:
     # be re-found while it has gone no more than max_lost_s without a detection.
     min_hits: int = setting(3, 1, 1000)
     confirm_window: int = setting(4, 1, 1000)
+    # Or after weak_min_hits matched frames of any confidence (low_thresh or more) within its first
+    # weak_window frames (weak_min_hits 0: off): a keeper crouched in his goal mouth, whom the far
+    # sensors see with 2-7 points (confidence 0.23-0.69), seldom gave three of high_thresh in four
+    # frames and went untracked for half a session. Static clutter gives as many weak hits, but a
+    # log longer than background_warmup_s has learned it as background; a 4-frame recording has
+    # not, and three weak hits confirmed clutter there (tests/test_background.py's real static
+    # scenes). configs/pipeline/sparse.yaml turns it off: single points of clutter kept tentative
+    # tracks going there.
+    weak_min_hits: int = setting(8, 0, 1000)
+    weak_window: int = setting(9, 1, 1000)
     max_lost_s: float = setting(2.0, 0.0, math.inf)
     # A lost track last seen within hidden_m of a detection matched this frame is kept up to
     # hidden_max_lost_s: a player crouched beside the taller one he guards is one cluster with him
@@ -215,6 +225,7 @@ class TrackerConfig:
             ("low_thresh", self.low_thresh <= self.high_thresh, f"must be at most high_thresh ({self.high_thresh:g})"),
             ("lost_gate_max_m", self.lost_gate_max_m >= self.gate_m, f"must be at least gate_m ({self.gate_m:g})"),
             ("confirm_window", self.confirm_window >= self.min_hits, f"must be at least min_hits ({self.min_hits})"),
+            ("weak_window", self.weak_window >= self.weak_min_hits, f"must be at least weak_min_hits ({self.weak_min_hits})"),
             ("offline_window_max_s", self.offline_window_max_s >= self.offline_window_s,
              f"must be at least offline_window_s ({self.offline_window_s:g})"),
             ("offline_lag_s", self.offline_lag_s >= 2 * self.offline_window_s,
@@ -240,6 +251,7 @@ class _Track:
     state: str = TENTATIVE
     age: int = 1
     hits: int = 1
+    strong: int = 1  # hits of high_thresh
     missed: list[int] = field(default_factory=list)  # stamps of the frames coasted since
     detection: int = -1  # this frame's matched detection
     fragments: tuple[int, ...] = ()  # this frame's detections beside it that are pieces of it
@@ -273,7 +285,8 @@ class Tracker:
         # neighbour took a track's detection because the track's own was a point short of
         # high_thresh, or an active track took a runner's reappearing detection before the
         # runner's lost track was asked). Low-confidence detections (often clutter) only extend
-        # tracks matched in the previous frame; tentative tracks get the high-confidence rest.
+        # tracks matched in the previous frame; tentative tracks get the rest (the low ones count
+        # towards weak_min_hits only).
         m_known, unmatched, rest = _match(active + lost, det, r2, usable, cfg)
         # A head-peak split that cuts off a raised arm or a striding leg leaves a second cluster
         # beside the player: within birth_min_sep_m of a known track's detection it is a fragment,
@@ -286,8 +299,11 @@ class Tracker:
             trk.fragments = ()
         for k, (trk, _) in enumerate(m_known):
             trk.fragments = tuple(int(j) for j in free[owner == k])
-        high = rest[(det.confidence[rest] >= cfg.high_thresh) & ~np.isin(rest, free[owner >= 0])]
-        m_tent, tentative, high = _match(tentative, det, r2, high, cfg)
+        cand = rest[~np.isin(rest, free[owner >= 0])]
+        if not cfg.weak_min_hits:  # no weak path: tentative tracks take only what could start one
+            cand = cand[det.confidence[cand] >= cfg.high_thresh]
+        m_tent, tentative, left = _match(tentative, det, r2, cand, cfg)
+        high = left[det.confidence[left] >= cfg.high_thresh]
         matched = m_known + m_tent
         for trk, j in matched:
             _correct(trk, det, j, r2[j], cfg)
@@ -541,12 +557,13 @@ def _correct(trk: _Track, det: Detections, j: int, r2: float, cfg: TrackerConfig
     trk.size = trk.size + cfg.size_smoothing * (det.size[j] - trk.size)
     trk.n_points, trk.confidence = int(det.n_points[j]), float(det.confidence[j])
     trk.hits += 1
+    trk.strong += int(det.confidence[j] >= cfg.high_thresh)
     trk.t_ns = t
     trk.obs_stamp, trk.obs_xy, trk.obs_x, trk.obs_p = t, z.copy(), trk.kf.x.copy(), trk.kf.P.copy()
     trk.missed = []
     trk.detection = j
     trk.seen = _seen(det, j)
-    if trk.state == LOST or trk.hits >= cfg.min_hits:
+    if trk.state == LOST or trk.strong >= cfg.min_hits or 0 < cfg.weak_min_hits <= trk.hits:
         trk.state = CONFIRMED
 
 
@@ -587,12 +604,13 @@ def _hidden(tracks: list[_Track], seen_xy: np.ndarray, stamp_ns: int, cfg: Track
 
 def _alive(trk: _Track, stamp_ns: int, cfg: TrackerConfig) -> bool:
     """Keep a track matched this frame, a tentative one that can still reach min_hits within its
-    first confirm_window frames, a lost one that has gone at most max_lost_s without a detection
-    (it can still be re-found in the next frame)."""
+    first confirm_window frames (or weak_min_hits within weak_window), a lost one that has gone
+    at most max_lost_s without a detection (it can still be re-found in the next frame)."""
     if trk.detection >= 0:
         return True
     if trk.state == TENTATIVE:
-        return trk.hits + cfg.confirm_window - trk.age >= cfg.min_hits
+        return (trk.strong + cfg.confirm_window - trk.age >= cfg.min_hits
+                or 0 < cfg.weak_min_hits <= trk.hits + cfg.weak_window - trk.age)
     return (stamp_ns - trk.obs_stamp) * 1e-9 <= cfg.max_lost_s
 
 
