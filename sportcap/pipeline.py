@@ -305,7 +305,8 @@ def process(log: str | os.PathLike, out: str | os.PathLike, config: PipelineConf
             "interrupted": stop.name, "problems": problems.counts, "python_warnings": py_warnings.to_json(),
             "input": source.kind, "sensors": {s: {**c, **judged.get(s, {})} for s, c in counts.to_json().items()},
             "pose": pose_info,
-            "offline": None if stitcher is None else {"swaps": stitcher.swaps, "takeovers": stitcher.takeovers, "links": stitcher.links},
+            "offline": None if stitcher is None else {k: getattr(stitcher, k) for k in
+                                                      ("swaps", "takeovers", "handovers", "links", "withheld")},
             "analytics": {k: analysed[k] for k in ("players", "teams", "speed_spikes", "accel_spikes")} if analysed else None,
             "outputs": sorted([*written, "summary.json"]),
         }

@@ -11,7 +11,7 @@ import pytest
 from sportcap.records import Detections
 from sportcap.track import Tracker, TrackerConfig
 from sportcap.track.offline import Stitcher, relabel
-from sportcap.track.tracker import CONFIRMED, TrackState
+from sportcap.track.tracker import CONFIRMED, LOST, TrackState
 
 STEP_NS = 100_000_000  # 10 Hz
 LIGHT, DARK = 130.0, 65.0  # the two kits' median intensities
@@ -56,8 +56,8 @@ def test_kit_intensity_keeps_opponents_apart_in_contact():
     assert swapped[False] > 0, swapped  # the test can fail: without the kits, contact confuses them
 
 
-def state(tid, xy, top=1.8, intensity=LIGHT, n=60, head=float("nan")):
-    return TrackState(tid, np.array([*xy, top]), np.zeros(2), np.array([0.5, 0.4, 1.8]), n, 0.95, CONFIRMED, 10, 10, 0.0,
+def state(tid, xy, top=1.8, intensity=LIGHT, n=60, head=float("nan"), life=CONFIRMED):
+    return TrackState(tid, np.array([*xy, top]), np.zeros(2), np.array([0.5, 0.4, 1.8]), n, 0.95, life, 10, 10, 0.0,
                       0, (), top, intensity, head)
 
 
@@ -205,17 +205,84 @@ def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
 
     maps, s = run_stitcher(frames(1.9, 40.0))
     assert s.takeovers == 1 and s.swaps == 0
+    # the old track, a ghost on the team-mate's body from the birth on, is withheld (None)
     for k, m in enumerate(maps):
-        assert m[2] == 2 and (m[1] == 1 if k < 60 else m == {1: 3, 2: 2, 3: 1}), k
+        assert m[2] == 2 and (m[1] == 1 if k < 60 else m == {1: None, 2: 2, 3: 1}), k
+    assert s.withheld == 90
     # a newborn beside a track that goes on looking as it did (a fragment) takes nothing
     maps, s = run_stitcher(frames(1.55, 90.0))
     assert s.takeovers == 0 and all(m[1] == 1 for m in maps)
     # Regression (corner seed 519, 4.5 s): the old track had left him more than 3 s before he was
     # found again; in those 3 s it came no nearer than 1.1 m (1.75 m there) to where he was born.
     maps, s = run_stitcher(frames(1.9, 40.0, born=90))
-    assert s.takeovers == 1 and maps[100] == {1: 3, 2: 2, 3: 1}
+    assert s.takeovers == 1 and maps[100] == {1: None, 2: 2, 3: 1}
     maps, s = run_stitcher(frames(1.9, 40.0, born=90), TrackerConfig(offline=True, offline_takeover_m=1.0))
     assert s.takeovers == 0  # the test can fail: within a metre there is no candidate
+
+
+def ghost_frames(host_lost_s, apart_at=None, n=200):
+    """Corner seed 551 (14.5-28 s): track 1 goes to ground beside a taller team-mate (track 2) at
+    frame 50 and rides on his upper body (a ghost); the fallen player gets track 3 at frame 60. At
+    frame 100 the ghost moves on to a third player's side (track 4); at frame 120 it takes his body:
+    track 4 goes undetected for `host_lost_s` (reported lost for 0.7 s, then not at all) while
+    track 1 goes on detected where he is. With `apart_at`, the ghost walks off clear of everyone
+    from that frame instead, for 2 s, and then stands beside the team-mate again."""
+    out = []
+    for k in range(n):
+        me, mate, host = (0.02 * k, 0.0), (0.02 * k, 0.9), (0.02 * k, 2.2)
+        row = [state(2, mate, 1.95, LIGHT, head=40.0)]
+        if k < 50:
+            row.append(state(1, me, 1.55, LIGHT, head=90.0))
+        elif apart_at is not None and k >= apart_at:  # clear for 2 s, then beside the team-mate again
+            row.append(state(1, (mate[0], 4.0 if k < apart_at + 20 else mate[1] + 0.5), 1.8, DARK, head=60.0))
+        elif k < 100:
+            row.append(state(1, (mate[0], mate[1] + 0.3), 1.9, LIGHT, head=40.0))
+        else:
+            row.append(state(1, (host[0], host[1] + (0.3 if k < 120 else 0.0)), 1.8, DARK, head=60.0, n=8))
+        if k >= 60:
+            row.append(state(3, (me[0], me[1] + 0.1), 1.55, LIGHT, head=90.0))
+        lost = 120 <= k < 120 + host_lost_s * 10
+        if not lost or k < 127:
+            row.append(state(4, host, 1.8, DARK, head=60.0, life=LOST if lost else CONFIRMED))
+        out.append(row)
+    return out
+
+
+def test_offline_pass_withholds_a_ghost_until_it_stands_clear():
+    # the old track (now id 3) walks off clear of everyone at frame 140: shown where it stands
+    # clear, and, a ghost no more 0.5 s on, in contact again too
+    maps, s = run_stitcher(ghost_frames(0.0, apart_at=140))
+    assert s.takeovers == 1 and s.handovers == 0
+    assert all(m[1] is None for m in maps[60:140])
+    assert all(m[1] == 3 for m in maps[140:])
+    assert all(m[4] == 4 for m in maps if 4 in m)
+
+
+def test_offline_pass_hands_a_ghost_the_body_it_took():
+    # Regression (corner seed 551, 22.4 s): the ghost (track 1, id 3 since the takeover) took a
+    # third player's body from his track (4), which was lost for 3 s and found again elsewhere. From
+    # there the ghost's track is his (id 4), and track 4's lost frames are the ghost's (withheld).
+    maps, s = run_stitcher(ghost_frames(3.0))
+    assert s.takeovers == 1 and s.handovers == 1
+    assert all(m[1] is None for m in maps[60:120]) and all(m[4] == 4 for m in maps[:120])
+    assert all(m[1] == 4 for m in maps[120:])
+    assert all(m[4] is None for m in maps[120:127])
+    # a host track undetected for less than HANDOVER_S keeps its player: the ghost stays withheld
+    maps, s = run_stitcher(ghost_frames(0.5))
+    assert s.handovers == 0 and all(m[1] is None for m in maps[60:]) and all(m[4] == 4 for m in maps)
+
+
+def test_offline_pass_forgets_a_ghost_gone_from_its_history():
+    # memory does not grow with the log: a ghost no longer reported leaves the pass's state once
+    # its last frame is older than offline_history_s
+    frames = ghost_frames(0.0)
+    frames += [[state(2, (4.0 + 0.02 * k, 0.9), 1.95, LIGHT, head=40.0)] for k in range(350)]
+    s = Stitcher(TrackerConfig(offline=True))
+    for k, tracks in enumerate(frames):
+        s.push(k * STEP_NS, tracks, k)
+        if k == 199:
+            assert set(s._ghosts) == {1}
+    assert s._ghosts == {} and len(s._frames) <= 30 * 10 + 2
 
 
 def test_offline_pass_decides_a_contact_longer_than_its_lag():
@@ -318,6 +385,10 @@ def test_relabel_reorders_rows_and_points():
     assert out.track_ids.tolist() == [2, 9] and out.n_points.tolist() == [20, 10]
     assert out.point_track.tolist() == [9, 2, -1] and list(pts) == [9]
     assert relabel(fr, None, {1: 1, 2: 2})[0] is fr
+    # a ghost's row (None) is dropped, and its points belong to no track
+    out, pts = relabel(fr, {1: np.ones((1, 5)), 2: np.ones((2, 5))}, {1: 9, 2: None})
+    assert out.track_ids.tolist() == [9] and out.n_points.tolist() == [10] and out.position[0, 0] == 0.0
+    assert out.point_track.tolist() == [9, -1, -1] and list(pts) == [9]
 
 
 @pytest.fixture(scope="module")
@@ -339,9 +410,11 @@ def test_process_offline_writes_the_same_frames(session, tmp_path):
         assert r.returncode == 0, r.stderr
         runs[name] = json.loads((tmp_path / name / "summary.json").read_text())
         runs[name + "_rows"] = (tmp_path / name / "tracks.csv").read_text().splitlines()
-    assert runs["online"]["offline"] is None and set(runs["offline"]["offline"]) == {"swaps", "takeovers", "links"}
+    offline = runs["offline"]["offline"]
+    assert runs["online"]["offline"] is None and set(offline) == {"swaps", "takeovers", "handovers", "links", "withheld"}
     assert runs["offline"]["frames"] == runs["online"]["frames"]
-    assert len(runs["offline_rows"]) == len(runs["online_rows"])  # every frame's tracks written, renamed at most
+    # every frame's tracks written, renamed at most, but for the ghosts' frames withheld
+    assert len(runs["offline_rows"]) == len(runs["online_rows"]) - offline["withheld"]
 
 
 def test_glued_tracks_finds_runs_closer_than_two_bodies():

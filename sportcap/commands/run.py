@@ -207,7 +207,8 @@ def add_parsers(sub) -> None:
     pr.add_argument("--checkpoint", default=None, help="Sparkle checkpoint for body capture (default: the config's, else sportcap/sparkle/assets/sparkle_cpu.pt)")
     pr.add_argument("--no-pose", action="store_true", help="skip Sparkle body capture: tracking only")
     pr.add_argument("--offline", action="store_true",
-                    help="correct identities with hindsight (tracker.offline: contacts re-decided, broken tracks stitched; output held 12 s back)")
+                    help="correct identities with hindsight (tracker.offline: contacts re-decided, broken tracks stitched, "
+                         "ghost tracks withheld; output held 12 s back)")
     pr.add_argument("--roster", default=None, help="roster YAML naming tracks (team, jersey, name) for the analytics")
     pr.add_argument("--no-analytics", action="store_true", help="no players.csv, team.csv, report.html or analytics.rrd")
     pr.add_argument("--device", default="cpu", help="torch device of the pose network: cpu (default), cuda, cuda:N, mps; "

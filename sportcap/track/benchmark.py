@@ -80,9 +80,10 @@ def track_session(folder: Path, venue: str, config=None, baseline: bool = True) 
     def offline(done, seconds):
         ts, ids, pos, total = out["offline"]
         for (stamp, tracks), rename in done:
+            shown = [t for t in tracks if rename[t.track_id] is not None]  # None: a ghost, withheld
             ts.append(stamp)
-            ids.append(np.array([rename[t.track_id] for t in tracks], np.int64))
-            pos.append(np.array([t.position for t in tracks], np.float64).reshape(-1, 3))
+            ids.append(np.array([rename[t.track_id] for t in shown], np.int64))
+            pos.append(np.array([t.position for t in shown], np.float64).reshape(-1, 3))
         out["offline"] = (ts, ids, pos, total + seconds)
 
     for k, frame in enumerate(frames(folder / "session.mcap")):

@@ -3,7 +3,8 @@
 The online tracker decides each frame from the past alone, and where players were in contact it
 may have handed their tracks to each other. Hindsight shows it: once they part, each track goes
 on with the other player's kit intensity and stature. The pass holds the tracker's output
-`offline_lag_s` back and fixes three kinds of error over what it holds:
+`offline_lag_s` back and fixes three kinds of error over what it holds, and withholds the
+tracks it finds without a body of their own (ghosts):
 
 1. Swaps. For each spell of contact between two tracks (closer than `offline_contact_m`), what
    each looked like over `offline_window_s` before and after it (the medians of its detections'
@@ -25,7 +26,13 @@ on with the other player's kit intensity and stature. The pass holds the tracker
    neighbour's body (a player gone to ground beside a taller team-mate leaves his prediction on
    the team-mate's upper body). The two exchange identities from the birth on. The other's look
    after it is taken from every frame when none is clean: a track that shadows a neighbour is
-   never clear of him.
+   never clear of him. From the birth on, the other's track is a ghost: a track with no body of
+   its own, riding on a part of a neighbour's cluster. A ghost's frames are withheld (given out
+   as None) but where it stands clear of the others, detected; one that has stood clear for
+   GHOST_CLEAR_S has a body again.
+   Handovers. When a track whose last detection was within `offline_contact_m` of a ghost goes
+   undetected for HANDOVER_S while the ghost goes on detected, the ghost has taken that player's
+   body: the two exchange identities from there, and the other track is the ghost now.
 3. Breaks. A track that ended (unseen for the tracker's max_lost_s) and one that started at most
    `offline_link_max_s` later, no farther away than a player runs at `offline_link_speed_mps`
    in between (and a metre), are one player when they look alike: tracklet stitching, the ends
@@ -44,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from sportcap.track.tracker import TrackerConfig, TrackState, log_intensity
+from sportcap.track.tracker import LOST, TrackerConfig, TrackState, log_intensity
 
 
 @dataclass(eq=False)
@@ -55,6 +62,8 @@ class _Frame:
     xy: np.ndarray     # (K, 2)
     look: np.ndarray   # (K, 3) log median intensities (all, head) and top of its detection (NaN: none)
     clean: np.ndarray  # (K,) bool: no other track within offline_clean_m
+    seen: np.ndarray   # (K,) bool: detected this frame (not coasting)
+    ghost: np.ndarray  # (K,) bool: a track without a body of its own (see Stitcher._haunt)
     pairs: np.ndarray  # (C, 2) rows of tracks in contact, (C,) their distance
     dist: np.ndarray
     item: object
@@ -62,13 +71,16 @@ class _Frame:
 
 class Stitcher:
     """Push each frame's reported tracks (with anything to carry along) in time order; get back,
-    offline_lag_s later, each frame's item with the ids it is to have ({online id: offline id})."""
+    offline_lag_s later, each frame's item with the ids it is to have ({online id: offline id, or
+    None for a ghost's frame withheld})."""
 
     EVERY = 5  # frames between decisions
     LOOK_POINTS = 10  # a sparser detection's top and intensity say little of who it is
     # What one player's looks drifting by their 99th-percentile step costs him (the sigmas are set
     # so, see TrackerConfig): how closely one track's look must fit another's to be his.
     DRIFT = 3.0
+    HANDOVER_S = 1.0  # a neighbour's track undetected this long beside a ghost has lost its player to it
+    GHOST_CLEAR_S = 0.5  # a ghost that stands clear of the others this long has a body again
 
     def __init__(self, config: TrackerConfig):
         self.cfg = config
@@ -80,9 +92,11 @@ class Stitcher:
         self._map: dict[int, int] = {}  # online id -> offline id, for the frames to come
         self._decided: set[tuple[int, int, int]] = set()
         self._linked: set[int] = set()  # offline ids continued under another's
-        self.swaps = self.takeovers = self.links = 0
+        # online id -> (stamp it was last reported, since when it stands clear or None), while a ghost
+        self._ghosts: dict[int, tuple[int, int | None]] = {}
+        self.swaps = self.takeovers = self.handovers = self.links = self.withheld = 0
 
-    def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int]]]:
+    def push(self, stamp_ns: int, tracks: list[TrackState], item) -> list[tuple[object, dict[int, int | None]]]:
         raw = np.array([t.track_id for t in tracks], np.int64)
         xy = np.array([t.position[:2] for t in tracks], np.float64).reshape(-1, 2)
         look = np.column_stack([log_intensity(np.array([t.intensity for t in tracks], np.float64)),
@@ -95,38 +109,45 @@ class Stitcher:
         near = d < self.cfg.offline_contact_m
         pairs = np.argwhere(np.triu(near, 1))
         clean = ~(d < self.cfg.offline_clean_m).any(1)
-        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, clean, pairs, d[pairs[:, 0], pairs[:, 1]], item))
+        seen = np.array([t.state != LOST for t in tracks], bool)
+        self._frames.append(_Frame(int(stamp_ns), raw, out, xy, look, clean, seen, np.zeros(len(raw), bool), pairs,
+                                   d[pairs[:, 0], pairs[:, 1]], item))
+        for r in list(self._ghosts):
+            self._step(self._frames[-1], r)
         self._held += 1
         self._pushed += 1
         if self._pushed % self.EVERY == 0:  # nothing is urgent: the frames are held for seconds
             self._decide(force=False)
         return self._emit(int(stamp_ns) - round(self.cfg.offline_lag_s * 1e9))
 
-    def flush(self) -> list[tuple[object, dict[int, int]]]:
+    def flush(self) -> list[tuple[object, dict[int, int | None]]]:
         """The frames still held, decided with what there is."""
         self._decide(force=True)
         return self._emit(None)
 
-    def _emit(self, before_ns: int | None) -> list[tuple[object, dict[int, int]]]:
+    def _emit(self, before_ns: int | None) -> list[tuple[object, dict[int, int | None]]]:
         done = []
         while self._held and (before_ns is None or self._frames[-self._held].stamp < before_ns):
             f = self._frames[-self._held]
-            done.append((f.item, dict(zip(f.raw.tolist(), f.out.tolist()))))
+            hide = f.ghost & ~(f.clean & f.seen)
+            self.withheld += int(hide.sum())
+            done.append((f.item, {r: None if h else o for r, o, h in zip(f.raw.tolist(), f.out.tolist(), hide.tolist())}))
             f.item = None
             self._held -= 1
         keep, trimmed = round(self.cfg.offline_history_s * 1e9), False
         while len(self._frames) > self._held and self._frames[0].stamp < self._frames[-1].stamp - keep:
             self._frames.popleft()
             trimmed = True
-        if trimmed:  # the spells that began before what is kept are forgotten
+        if trimmed:  # the spells that began before what is kept are forgotten, and the ghosts gone
             self._decided = {k for k in self._decided if k[2] < 0 or k[2] >= self._frames[0].stamp}
+            self._ghosts = {r: v for r, v in self._ghosts.items() if v[0] >= self._frames[0].stamp}
         return done
 
     # --- decisions over the held frames ---------------------------------------------------------
 
     def _decide(self, force: bool) -> None:
         for _ in range(64):  # each change renames tracks in later frames: look again
-            if not (self._swap(force) or self._takeover(force) or self._link(force)):
+            if not (self._swap(force) or self._takeover(force) or self._handover(force) or self._link(force)):
                 return
 
     def _looks(self, ident: int, lo_ns: int, hi_ns: int, clean: bool = True) -> np.ndarray:
@@ -247,9 +268,48 @@ class Stitcher:
                 if keep - take > gain and take <= self.DRIFT:
                     best, gain = t, keep - take
             if best is not None:
+                old = next((int(r) for f in frames[k0:] for r, o in zip(f.raw, f.out) if o == best), None)
                 self._rename(k0, {best: s, s: best})
+                if old is not None:  # the old track goes on without a body of its own
+                    self._haunt(old, k0, True)
                 self.takeovers += 1
                 return True
+        return False
+
+    def _handover(self, force: bool) -> bool:
+        """Give a ghost the identity of the track beside it that lost its player to it; True if any.
+
+        A ghost lives on a part of a neighbour's cluster. When the neighbour's track goes undetected
+        for HANDOVER_S (its last detection within offline_contact_m of the ghost's) while the ghost
+        goes on detected, the ghost has taken the neighbour's body: the two exchange identities
+        from there, and the neighbour's track is the ghost now."""
+        frames = list(self._frames)
+        first = len(frames) - self._held
+        newest = frames[-1].stamp if frames else 0
+        span = round(self.HANDOVER_S * 1e9)
+        for k in range(max(first, 1), len(frames)):
+            f, prev = frames[k], frames[k - 1]
+            if f.stamp + span > newest and not force:
+                return False
+            ghosts = np.flatnonzero(f.ghost & f.seen)
+            if not len(ghosts):
+                continue
+            # online ids detected in the HANDOVER_S from this frame on
+            detected = {int(r) for h in frames[k:] if h.stamp <= f.stamp + span for r in h.raw[h.seen]}
+            for g in ghosts:
+                at = prev.xy[prev.raw == f.raw[g]]
+                if not len(at):
+                    continue
+                dist = np.linalg.norm(prev.xy - at[0], axis=1)
+                near = np.flatnonzero(prev.seen & ~prev.ghost & (dist < self.cfg.offline_contact_m))
+                lost = [b for b in near[np.argsort(dist[near])] if int(prev.raw[b]) not in detected]
+                if lost:  # the nearest neighbour whose track lost its player to the ghost
+                    b = lost[0]
+                    self._rename(k, {int(f.out[g]): int(prev.out[b]), int(prev.out[b]): int(f.out[g])})
+                    self._haunt(int(f.raw[g]), k, False)
+                    self._haunt(int(prev.raw[b]), k, True)
+                    self.handovers += 1
+                    return True
         return False
 
     def _link(self, force: bool) -> bool:
@@ -297,6 +357,32 @@ class Stitcher:
                     self._decided.add((e, s, -1))
         return bool(pairs)
 
+    def _haunt(self, raw: int, start: int, on: bool) -> None:
+        """Online track `raw` a ghost (`on`) or not from frame `start` of those kept (or the first
+        held, if later) on, and in the frames to come. A ghost's frames are not given out except
+        where it stands clear of the others, detected: a track with no body of its own rides on a
+        part of a neighbour's cluster (a false positive beside him). It is a ghost no more once it
+        has stood clear for GHOST_CLEAR_S: it has a body again."""
+        self._ghosts.pop(raw, None)
+        if on:
+            self._ghosts[raw] = (0, None)
+        for f in list(self._frames)[max(start, len(self._frames) - self._held):]:
+            f.ghost = np.where(f.raw == raw, False, f.ghost)
+            self._step(f, raw)
+
+    def _step(self, f: _Frame, raw: int) -> None:
+        """Frame f's ghost flag of online track `raw`, and whether it has stood clear long enough."""
+        if raw not in self._ghosts or raw not in f.raw:
+            return
+        i = np.flatnonzero(f.raw == raw)[0]
+        since = self._ghosts[raw][1]
+        since = (f.stamp if since is None else since) if f.clean[i] and f.seen[i] else None
+        if since is not None and f.stamp - since >= self.GHOST_CLEAR_S * 1e9:
+            del self._ghosts[raw]
+        else:
+            f.ghost[i] = True
+            self._ghosts[raw] = (f.stamp, since)
+
     def _rename(self, start: int, rename: dict[int, int]) -> None:
         """Offline ids renamed from frame `start` of those kept (or the first held, if later) on,
         and in the frames to come."""
@@ -316,17 +402,24 @@ def _runs(hits: list[tuple[int, float]], gap: int) -> list[list[tuple[int, float
     return out
 
 
-def relabel(result, points: dict | None, mapping: dict[int, int]):
+def relabel(result, points: dict | None, mapping: dict[int, int | None]):
     """A FrameResult (before body capture) and its {track id: points} with the tracks renamed by
-    `mapping` ({online id: offline id}), its rows in the new ids' order."""
+    `mapping` ({online id: offline id, or None: withheld}), its rows in the new ids' order; a
+    withheld track's row and points are dropped (its points belong to no track)."""
     import dataclasses
 
     if all(k == v for k, v in mapping.items()):
         return result, points
-    new = np.array([mapping.get(int(i), int(i)) for i in result.track_ids], np.int64)
-    order = np.argsort(new, kind="stable")
-    lookup = dict(zip(result.track_ids.tolist(), new.tolist()))
-    point_track = np.array([lookup.get(int(i), int(i)) if i >= 0 else -1 for i in result.point_track], np.int32)
+    def new_id(i):
+        return mapping.get(int(i), int(i))
+
+    kept = np.array([new_id(i) is not None for i in result.track_ids], bool)
+    new = np.array([new_id(i) for i in result.track_ids[kept]], np.int64)
+    order = np.flatnonzero(kept)[np.argsort(new, kind="stable")]
+    owner = {i: -1 if o is None else o for i, o in mapping.items()}
+    point_track = np.array([owner.get(int(i), int(i)) if i >= 0 else -1 for i in result.point_track], np.int32)
     rows = {k: getattr(result, k)[order] for k in ("position", "velocity", "size", "n_points", "confidence")}
-    out = dataclasses.replace(result, track_ids=new[order], point_track=point_track, **rows)
-    return out, None if points is None else {lookup.get(k, k): v for k, v in points.items()}
+    out = dataclasses.replace(result, track_ids=np.sort(new, kind="stable"), point_track=point_track, **rows)
+    if points is not None:
+        points = {new_id(k): v for k, v in points.items() if new_id(k) is not None}
+    return out, points
