@@ -183,6 +183,31 @@ def test_offline_pass_looks_further_back_for_a_past_it_lacks():
     assert s.swaps == 0  # the test can fail: within 3 s there is no past to compare
 
 
+def test_offline_pass_reaches_back_for_a_player_long_seen_with_few_points():
+    # Regression (corner seed 561, 25.5 s): a tall dark player (track 1) stood in the goal mouth,
+    # seen with a few points (no look) for 7 s before a contact with a crouched light one (track
+    # 2), and the tracker traded them; after it, track 2 shows the dark player's look, which
+    # contradicts its own past, and track 1 none. The spell was undecided: track 1 had no past
+    # within offline_window_max_s. His look from before that, in the frames kept, decides it.
+    def frames(seen_early=True, traded=True):
+        out = []
+        for k in range(160):
+            x = abs(k - 95) * 0.05
+            ids = (1, 2) if k < 95 or not traded else (2, 1)
+            dark_n = 60 if (k < 20 and seen_early) or (k >= 95 and traded) else 4
+            light_n = 60 if k < 95 or not traded else 4
+            out.append([state(ids[0], (-x, 0.2), 1.75, DARK, n=dark_n), state(ids[1], (x, -0.2), 1.40, LIGHT, n=light_n)])
+        return out
+
+    maps, s = run_stitcher(frames())
+    assert s.swaps == 1
+    assert all({m[t.track_id]: t.intensity for t in tracks} == {1: DARK, 2: LIGHT} for m, tracks in zip(maps, frames()))
+    # the test can fail: without his early look, or where track 2 still looks as it did, no exchange
+    for variant in (frames(seen_early=False), frames(traded=False)):
+        maps, s = run_stitcher(variant)
+        assert s.swaps == 0 and all(m == {1: 1, 2: 2} for m in maps)
+
+
 def test_offline_pass_gives_a_newborn_the_identity_it_took_over():
     # Regression (corner seed 551, 14.5 s): a player (track 1, 1.55 m, pale head)
     # goes to ground beside a taller team-mate (track 2, 1.95 m, dark head); his track moves onto

@@ -205,6 +205,8 @@ class Stitcher:
                 known = fin.all(0)
                 single = not known.any()
                 if single:
+                    before = self._reach_back((a, b), before, after, t0)
+                    fin = np.isfinite(np.array(before + after))
                     known = fin[:2].all(0) & fin[2:].any(0)
                 if not known.any():
                     continue
@@ -221,6 +223,25 @@ class Stitcher:
                     self.swaps += 1
                     return True
         return False
+
+    def _reach_back(self, pair: tuple[int, int], before: list[np.ndarray], after: list[np.ndarray],
+                    t0: int) -> list[np.ndarray]:
+        """The pair's past looks, the one missing taken from every frame kept where one track
+        alone shows a look after the spell and it contradicts its own past (by more than
+        offline_swap_fit) while the other showed none over offline_window_max_s: a player seen
+        with a few points for long (in the goal mouth, behind a heap) may be the one whose look
+        the first track now shows."""
+        shows = [bool(np.isfinite(v).any()) for v in after]
+        had = [bool(np.isfinite(v).any()) for v in before]
+        if shows.count(True) != 1:
+            return before
+        i = shows.index(True)
+        j = 1 - i
+        if not had[i] or had[j] or self._mismatch(before[i], after[i]) <= self.cfg.offline_swap_fit:
+            return before
+        out = list(before)
+        out[j] = self._looks(pair[j], t0 - round(self.cfg.offline_history_s * 1e9), t0 - 1)
+        return out
 
     def _third(self, spell: list[_Frame], pair: tuple[int, int], t0: int, known: np.ndarray,
                after: list[np.ndarray], swap: float) -> bool:
