@@ -17,8 +17,10 @@ tracks it finds without a body of their own (ghosts):
    fit it within `offline_swap_fit`, their identities are exchanged from the spell's closest
    approach on (or from the first frame still held, for a spell longer than the lag). Where one
    track shows no look after, the other's is told against both pasts and must fit one as closely
-   as one player's looks drift (DRIFT), no third track in contact with them fitting it as well.
-   A spell is decided once its after-window is in, on frames that may already have been given
+   as one player's looks drift (DRIFT), no third track in contact with them fitting it as well;
+   where that look also contradicts its own track's past (by `offline_swap_fit`) and the other
+   track showed none over `offline_window_max_s`, the other's past is taken from every frame
+   kept (a player seen with a few points for long, in the goal mouth). A spell is decided once its after-window is in, on frames that may already have been given
    out: the pass keeps `offline_history_s` of them.
 2. Takeovers. A track born within `offline_takeover_m` of where another was in the
    `offline_window_s` before, that looks as the other did before (within DRIFT) while the other

@@ -187,7 +187,8 @@ class TrackerConfig:
     # their looks (median log intensity, sigma offline_intensity_sigma; that of the head, sigma
     # offline_head_sigma; top, sigma offline_height_sigma_m; over offline_window_s each side, from
     # frames where no other track is within offline_clean_m: at 1 m a basketball player was rarely
-    # clean; a look missing before is taken from as far back as offline_window_max_s) fit each
+    # clean; a look missing before is taken from as far back as offline_window_max_s, or
+    # offline_history_s where the one look after contradicts its own track's past) fit each
     # other's better than their own by offline_margin (chi-square), compared on what all four
     # windows show, and the exchange fits within offline_swap_fit (16.8: 99 % for six degrees of
     # freedom, three looks of two tracks; where neither fits, a third player was in it); each
