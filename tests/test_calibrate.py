@@ -14,7 +14,7 @@ from sportcap.calibrate.graph import PoseGraph
 from sportcap.calibrate.ground import fit_ground, level
 from sportcap.calibrate.register import facing, planar_align, sample_venue
 from sportcap.calibrate.static import static_points
-from sportcap.errors import ConfigError
+from sportcap.errors import ConfigError, InputError
 from sportcap.formats import lidar_mcap
 from sportcap.ingest import read_calibration
 from sportcap.records import SensorFrame, SensorPose
@@ -139,6 +139,22 @@ def test_marks_file_errors_name_the_file_and_key(tmp_path):
     f.write_text("marks: [")
     with pytest.raises(ConfigError, match="not valid YAML"):
         read_marks(f)
+    # a key written twice (PyYAML would keep the last silently) is refused with its line
+    f.write_text("marks:\n  - {sensor: a, point: [1, 2, 3], venue: [4, 5, 6]}\nmarks:\n  - {sensor: b, point: [1, 2, 3], venue: [4, 5, 6]}\n")
+    with pytest.raises(ConfigError, match=r"marks\.yaml: not valid YAML \(line 3: duplicate key 'marks'\)"):
+        read_marks(f)
+
+
+def test_a_calibration_naming_a_sensor_twice_is_refused(tmp_path):
+    # A sensor's block copied and not renamed: PyYAML keeps the last pose and drops the other
+    # sensor's silently; the reader names the file, the line and the sensor.
+    pose = "{translation: [0, 0, 5], rotation: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}"
+    f = tmp_path / "calib.yaml"
+    f.write_text(f"sensors:\n  north: {pose}\n  south: {pose}\n")
+    assert sorted(read_calibration(f)) == ["north", "south"]
+    f.write_text(f"sensors:\n  north: {pose}\n  north: {pose}\n")
+    with pytest.raises(InputError, match=r"calib\.yaml: not valid YAML \(line 3: duplicate key 'north'\)"):
+        read_calibration(f)
 
 
 # --- the static scene ----------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import yaml
 
+from sportcap.config import parse_yaml, yaml_problem
 from sportcap.errors import ConfigError
 
 
@@ -31,9 +32,9 @@ def read_marks(path: str | os.PathLike) -> tuple[list[Mark], float]:
     """The marks and their sigma (m) from a MARKS.yaml (ConfigError naming the file and key)."""
     try:
         with open(path) as f:
-            doc = yaml.safe_load(f) or {}
+            doc = parse_yaml(f.read()) or {}
     except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raise ConfigError(f"{path}: not valid YAML ({yaml_problem(e)})") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("marks"), list) or not doc["marks"]:
         raise ConfigError(f"{path}: marks: expected a list of {{sensor, point, venue}}")
     out = []

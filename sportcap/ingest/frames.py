@@ -65,13 +65,15 @@ def read_calibration(path: str | os.PathLike) -> dict[str, SensorPose]:
     """Sensor poses from a calibration YAML: `sensors: {name: {translation: [x,y,z], rotation: 3x3 rows}}`."""
     import yaml
 
+    from sportcap.config import parse_yaml, yaml_problem
+
     try:
         with open(path) as fh:
-            doc = yaml.safe_load(fh) or {}
+            doc = parse_yaml(fh.read()) or {}
     except OSError as e:
         raise InputError(f"{path}: cannot read the calibration ({e.strerror or e})") from None
     except yaml.YAMLError as e:
-        raise InputError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+        raise InputError(f"{path}: not valid YAML ({yaml_problem(e)})") from None
     sensors = doc.get("sensors") if isinstance(doc, dict) else None
     if not isinstance(sensors, dict) or not sensors:
         raise InputError(
