@@ -47,6 +47,7 @@ first tracklet of each player had them; a stitched one's own id is not used agai
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from dataclasses import dataclass
 
@@ -318,16 +319,17 @@ class Stitcher:
             if not len(ghosts):
                 continue
             # online ids detected in the HANDOVER_S from this frame on
-            detected = {int(r) for h in frames[k:] if h.stamp <= f.stamp + span for r in h.raw[h.seen]}
+            window = itertools.takewhile(lambda h, until=f.stamp + span: h.stamp <= until, itertools.islice(frames, k, None))
+            detected = {int(r) for h in window for r in h.raw[h.seen]}
             for g in ghosts:
                 at = prev.xy[prev.raw == f.raw[g]]
                 if not len(at):
                     continue
                 dist = np.linalg.norm(prev.xy - at[0], axis=1)
                 near = np.flatnonzero(prev.seen & ~prev.ghost & (dist < self.cfg.offline_contact_m))
-                lost = [b for b in near[np.argsort(dist[near])] if int(prev.raw[b]) not in detected]
-                if lost:  # the nearest neighbour whose track lost its player to the ghost
-                    b = lost[0]
+                # the nearest neighbour whose track lost its player to the ghost
+                b = next((b for b in near[np.argsort(dist[near])] if int(prev.raw[b]) not in detected), None)
+                if b is not None:
                     self._rename(k, {int(f.out[g]): int(prev.out[b]), int(prev.out[b]): int(f.out[g])})
                     self._haunt(int(f.raw[g]), k, False)
                     self._haunt(int(prev.raw[b]), k, True)
@@ -438,11 +440,12 @@ def relabel(result, points: dict | None, mapping: dict[int, int | None]):
 
     kept = np.array([new_id(i) is not None for i in result.track_ids], bool)
     new = np.array([new_id(i) for i in result.track_ids[kept]], np.int64)
-    order = np.flatnonzero(kept)[np.argsort(new, kind="stable")]
+    by_id = np.argsort(new, kind="stable")
+    order = np.flatnonzero(kept)[by_id]
     owner = {i: -1 if o is None else o for i, o in mapping.items()}
     point_track = np.array([owner.get(int(i), int(i)) if i >= 0 else -1 for i in result.point_track], np.int32)
     rows = {k: getattr(result, k)[order] for k in ("position", "velocity", "size", "n_points", "confidence")}
-    out = dataclasses.replace(result, track_ids=np.sort(new, kind="stable"), point_track=point_track, **rows)
+    out = dataclasses.replace(result, track_ids=new[by_id], point_track=point_track, **rows)
     if points is not None:
         points = {new_id(k): v for k, v in points.items() if new_id(k) is not None}
     return out, points
